@@ -1,0 +1,101 @@
+"""Data sets by name, as the command line knows them (``--data NAME``).
+
+Every builder returns a map-style ``torch.utils.data.Dataset`` of :class:`~deepv2cd.data.Clip`
+and imports its loader lazily, so naming one data set never imports the others.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from torch.utils.data import Dataset, Subset
+
+
+@dataclass(frozen=True)
+class DataRequest:
+    """What a command asks of a data set.
+
+    Attributes:
+        name: one of :data:`DATASETS`.
+        root: data-set root folder (not used by ``synthdrive``).
+        split: ``"train"``, ``"val"`` or ``"test"``.
+        split_file: a split file overriding the default one, where the data set has them.
+        frames: clip length N.
+        size: ``(H, W)`` the model's input size.
+        limit: keep only the first ``limit`` clips (None = all).
+    """
+
+    name: str
+    root: str | None = None
+    split: str = "test"
+    split_file: str | None = None
+    frames: int = 5
+    size: tuple[int, int] = (192, 1088)
+    limit: int | None = None
+
+
+def _synthdrive(req: DataRequest, gt: str) -> Dataset:
+    from .synthdrive import SynthDrive
+
+    return SynthDrive.split(req.split, frames=req.frames, size=req.size, gt=gt)
+
+
+def _vkitti2(req: DataRequest) -> Dataset:
+    from .vkitti2 import VKITTI2
+
+    return VKITTI2(_need_root(req), split=req.split, frames=req.frames, size=req.size)
+
+
+def _kitti_eigen(req: DataRequest, gt: str) -> Dataset:
+    from .kitti import KITTIRaw
+
+    return KITTIRaw(_need_root(req), split_file=req.split_file, split=req.split, frames=req.frames, gt=gt,
+                    size=req.size)
+
+
+def _kitti2015(req: DataRequest) -> Dataset:
+    from .kitti2015 import KITTI2015
+
+    return KITTI2015(_need_root(req), frames=req.frames, size=req.size)
+
+
+def _cityscapes(req: DataRequest) -> Dataset:
+    from .cityscapes import Cityscapes
+
+    return Cityscapes(_need_root(req), split_file=req.split_file, frames=req.frames, size=req.size)
+
+
+def _need_root(req: DataRequest) -> str:
+    if not req.root:
+        raise ValueError(f"--root: the data set {req.name!r} needs its root folder")
+    return req.root
+
+
+DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
+    "synthdrive": lambda r: _synthdrive(r, "dense"),
+    "synthdrive-lidar": lambda r: _synthdrive(r, "lidar"),
+    "vkitti2": _vkitti2,
+    "kitti-eigen": lambda r: _kitti_eigen(r, "velodyne"),
+    "kitti-eigen-improved": lambda r: _kitti_eigen(r, "improved"),
+    "kitti2015": _kitti2015,
+    "cityscapes": _cityscapes,
+}
+
+
+def build_dataset(req: DataRequest) -> Dataset:
+    """The data set a :class:`DataRequest` names, truncated to ``req.limit`` clips.
+
+    Raises:
+        ValueError: unknown name, missing root, or an empty split.
+    """
+    if req.name not in DATASETS:
+        raise ValueError(f"--data: unknown data set {req.name!r}; choose one of {', '.join(DATASETS)}")
+    dataset = DATASETS[req.name](req)
+    if req.limit is not None:
+        if req.limit <= 0:
+            raise ValueError(f"--limit: expected a positive number of clips, got {req.limit}")
+        dataset = Subset(dataset, range(min(req.limit, len(dataset))))
+    if len(dataset) == 0:
+        raise ValueError(f"--data {req.name}: the {req.split} split is empty")
+    return dataset

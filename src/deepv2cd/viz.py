@@ -1,0 +1,108 @@
+"""Colourised images of depth, uncertainty and error maps, with colour bars.
+
+All functions take numpy arrays or tensors ``[H, W]`` and return or write 8-bit RGB.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .utils.atomic import atomic_path
+
+
+def _to_numpy(values) -> np.ndarray:
+    if hasattr(values, "detach"):
+        values = values.detach().cpu().numpy()
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim != 2:
+        raise ValueError(f"values: expected a 2D map [H, W], got shape {list(arr.shape)}")
+    return arr
+
+
+def value_range(values, valid=None, percentile: float = 95.0) -> tuple[float, float]:
+    """A robust display range: ``(min, given percentile)`` of the finite (and valid) values."""
+    arr = _to_numpy(values)
+    mask = np.isfinite(arr) if valid is None else np.isfinite(arr) & np.asarray(valid, dtype=bool)
+    if not mask.any():
+        return 0.0, 1.0
+    lo, hi = float(arr[mask].min()), float(np.percentile(arr[mask], percentile))
+    return (lo, hi) if hi > lo else (lo, lo + 1.0)
+
+
+def colorize(values, cmap: str = "magma", vmin: float | None = None, vmax: float | None = None,
+             valid=None, invalid_color=(0, 0, 0)) -> np.ndarray:
+    """Map a 2D array to ``[H, W, 3]`` uint8 RGB through a matplotlib colour map.
+
+    Args:
+        values: ``[H, W]``.
+        cmap: matplotlib colour-map name (``magma_r`` for depth: near is bright).
+        vmin, vmax: display range (default: :func:`value_range`).
+        valid: optional ``[H, W]`` bool; invalid pixels get ``invalid_color``.
+
+    Example:
+        >>> colorize(np.array([[0.0, 1.0]]), "gray", 0, 1)[0, 1].tolist()
+        [255, 255, 255]
+    """
+    import matplotlib
+
+    arr = _to_numpy(values)
+    lo, hi = value_range(arr, valid)
+    lo = lo if vmin is None else vmin
+    hi = hi if vmax is None else vmax
+    norm = np.clip((arr - lo) / max(hi - lo, 1e-12), 0.0, 1.0)
+    rgb = (matplotlib.colormaps[cmap](np.nan_to_num(norm))[..., :3] * 255 + 0.5).astype(np.uint8)
+    bad = ~np.isfinite(arr)
+    if valid is not None:
+        bad |= ~np.asarray(valid, dtype=bool)
+    rgb[bad] = invalid_color
+    return rgb
+
+
+def save_colormap_png(path: str | os.PathLike, values, label: str, cmap: str = "magma",
+                      vmin: float | None = None, vmax: float | None = None, valid=None,
+                      title: str | None = None) -> None:
+    """Write a figure of the colourised map with a labelled colour bar (atomic write).
+
+    Args:
+        path: ``.png`` file.
+        values: ``[H, W]``.
+        label: colour-bar label with the unit, e.g. ``"depth [m]"``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    arr = _to_numpy(values)
+    lo, hi = value_range(arr, valid)
+    lo = lo if vmin is None else vmin
+    hi = hi if vmax is None else vmax
+    shown = np.ma.masked_where(~np.isfinite(arr) if valid is None else ~np.asarray(valid, bool), arr)
+    h, w = arr.shape
+    fig_w = 8.0
+    fig_h = max(1.6, fig_w * h / w + 0.9)
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=120)
+    im = ax.imshow(shown, cmap=cmap, vmin=lo, vmax=hi, interpolation="nearest")
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    bar = fig.colorbar(im, ax=ax, orientation="horizontal", fraction=0.08, pad=0.04)
+    bar.set_label(label, fontsize=8)
+    bar.ax.tick_params(labelsize=7)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, bbox_inches="tight")
+    plt.close(fig)
+
+
+def save_rgb_png(path: str | os.PathLike, rgb) -> None:
+    """Write an ``[H, W, 3]`` uint8 (or float 0-255) image as PNG (atomic write)."""
+    from PIL import Image
+
+    arr = rgb.detach().cpu().numpy() if hasattr(rgb, "detach") else np.asarray(rgb)
+    if arr.ndim != 3 or arr.shape[-1] != 3:
+        raise ValueError(f"rgb: expected [H, W, 3], got shape {list(arr.shape)}")
+    arr = np.clip(arr, 0, 255).astype(np.uint8)
+    with atomic_path(path) as tmp:
+        Image.fromarray(arr).save(tmp, format="PNG")

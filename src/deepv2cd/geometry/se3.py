@@ -120,7 +120,8 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
     denom = torch.where(near_pi, (one_minus_cos * dk).clamp_min(1e-30), torch.ones_like(dk)).sqrt()
     axis = col / denom[..., None]
     sign = torch.where((axis * s).sum(-1) < 0, -torch.ones_like(cos), torch.ones_like(cos))
-    theta_pi = torch.atan2(sin_sq.clamp_min(0).sqrt(), cos)
+    sin_pi = torch.where(near_pi, sin_sq, torch.ones_like(sin_sq)).clamp_min(1e-30).sqrt()
+    theta_pi = torch.atan2(sin_pi, cos)
     w_pi = (sign * theta_pi)[..., None] * axis
 
     return torch.where(near_pi[..., None], w_pi, w_mid)

@@ -32,7 +32,9 @@ def sample(image: torch.Tensor, coords: torch.Tensor, return_valid: bool = False
     grid = torch.stack([gx, gy], dim=-1).to(image.dtype)
     out = F.grid_sample(image, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
     if return_valid:
-        inside = (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        # a thousandth of a pixel of slack absorbs float32 round-off at the border pixels
+        tol = 1e-3
+        inside = (u >= -tol) & (u <= W - 1 + tol) & (v >= -tol) & (v <= H - 1 + tol)
         return out, inside
     return out
 

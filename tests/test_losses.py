@@ -141,3 +141,16 @@ def test_sequence_weighting():
     assert L.sequence_weights(4) == [0.125, 0.25, 0.5, 1.0]
     losses = [torch.tensor(1.0), torch.tensor(2.0), torch.tensor(4.0)]
     assert L.sequence_loss(losses).item() == pytest.approx(0.25 + 1.0 + 4.0)
+
+
+def test_fill_depth_interpolates_holes_from_neighbours():
+    d = torch.zeros(1, 5, 5)
+    d[0, 2, 2] = 4.0
+    d[0, 0, 0] = 2.0
+    filled = L.fill_depth(d)
+    assert (filled > 0).all()
+    assert filled[0, 2, 2] == 4.0 and filled[0, 0, 0] == 2.0
+    assert filled[0, 2, 3] == 4.0  # the only valid neighbour
+    assert filled[0, 1, 1] == pytest.approx(3.0)  # mean of its two valid neighbours
+    empty = L.fill_depth(torch.zeros(1, 3, 3), far=8.0)
+    assert torch.equal(empty, torch.full((1, 3, 3), 8.0))

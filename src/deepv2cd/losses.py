@@ -328,3 +328,157 @@ class LossWeights:
     focal_delta: float = 2.0
     focal_form: str = "acfnet"
     edge_aware: bool = True
+
+
+# --- totals over a model's outputs ----------------------------------------------------------------
+
+
+def fill_depth(depth: torch.Tensor, iterations: int = 64, far: float | None = None) -> torch.Tensor:
+    """Fill the holes (zeros) of a sparse depth map from their nearest valid neighbours.
+
+    Each iteration gives every empty pixel the mean of its valid 3x3 neighbours; pixels still empty
+    after ``iterations`` (sky, regions far from any return) get ``far`` (default: the map's
+    maximum). This is the "interpolated ground-truth depth" the motion network is trained on.
+
+    Args:
+        depth: ``[B, H, W]``, 0 = no value.
+
+    Returns:
+        ``[B, H, W]`` without zeros (where the map had any value at all).
+    """
+    check_shape("depth", depth, ["B", "H", "W"])
+    z = depth[:, None]
+    valid = (z > 0).to(z.dtype)
+    ones = torch.ones(1, 1, 3, 3, dtype=z.dtype, device=z.device)
+    for _ in range(iterations):
+        if bool(valid.all()):
+            break
+        total = F.conv2d(z * valid, ones, padding=1)
+        count = F.conv2d(valid, ones, padding=1)
+        grown = (count > 0) & (valid == 0)
+        z = torch.where(grown, total / count.clamp_min(1.0), z)
+        valid = torch.where(grown, torch.ones_like(valid), valid)
+    fill = depth.amax(dim=(1, 2), keepdim=True)[:, None] if far is None else torch.full_like(z, far)
+    return torch.where(valid > 0, z, fill.expand_as(z))[:, 0]
+
+
+def depth_supervised_loss(
+    outputs: Sequence,
+    gt: torch.Tensor,
+    image: torch.Tensor,
+    weights: LossWeights = LossWeights(),
+    focal: bool = True,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """The depth part of ``L_spvd``: ``l1 L1 + smooth L_smooth + focal L_focal``, sequence weighted.
+
+    Args:
+        outputs: the :class:`~deepv2cd.models.outputs.DepthOutput` of every iteration.
+        gt: ``[B, H, W]`` ground truth in the internal unit (0 = none).
+        image: ``[B, 3, H, W]`` keyframe in [0, 255] (edge-aware smoothness).
+        focal: add the depth focal loss (needs sigma: the DeepV2cD head).
+
+    Returns:
+        The total and its parts (floats, for logging).
+    """
+    valid = gt > 0
+    no_gt = ~valid
+    depths = [d for out in outputs for d in out.depths]
+    seq = sequence_weights(len(depths), weights.gamma)
+    l1 = sum(w * depth_l1(d, gt, valid) for w, d in zip(seq, depths))
+    if weights.edge_aware:
+        smooth = sum(w * edge_aware_smoothness(d, image, no_gt) for w, d in zip(seq, depths))
+    else:
+        smooth = sum(w * smoothness(d, no_gt) for w, d in zip(seq, depths))
+    total = weights.l1 * l1 + weights.smooth * smooth
+    parts = {"depth_l1": float(l1), "smooth": float(smooth)}
+    if focal and outputs[0].sigma is not None:
+        terms = []
+        for out in outputs:
+            for logits in out.logits:
+                terms.append(depth_focal_loss(logits, out.depth_values, gt, out.sigma, valid,
+                                              delta=weights.focal_delta, form=weights.focal_form))
+        focal_value = sum(w * t for w, t in zip(sequence_weights(len(terms), weights.gamma), terms))
+        total = total + weights.focal * focal_value
+        parts["focal"] = float(focal_value)
+    return total, parts
+
+
+def motion_supervised_loss(
+    outputs: Sequence,
+    poses_gt: torch.Tensor,
+    depth_low: torch.Tensor,
+    weights: LossWeights = LossWeights(),
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """The motion part of ``L_spvd``: ``flow L_flow`` over every pose set, plus DeepV2D's two terms.
+
+    Args:
+        outputs: the :class:`~deepv2cd.models.outputs.MotionOutput` of every motion-network call.
+        poses_gt: ``[B, N, 4, 4]`` ground truth (internal unit).
+        depth_low: ``[B, h, w]`` ground-truth (filled) keyframe depth at the motion network's 1/4
+            resolution, internal unit.
+
+    Returns:
+        The total and its parts.
+    """
+    first = outputs[0]
+    pose_sets = [p for out in outputs for p in out.poses]
+    seq = sequence_weights(len(pose_sets), weights.gamma)
+    flow = sum(w * flow_loss(p, poses_gt, depth_low, first.intrinsics, first.ii, first.jj)
+               for w, p in zip(seq, pose_sets))
+    resid_terms = [residual_loss(r, w, v) for out in outputs for r, w, v in zip(out.residuals, out.weights, out.valid)]
+    logit_terms = [lg for out in outputs for lg in out.weight_logits]
+    resid = sum(resid_terms) / max(len(resid_terms), 1) if resid_terms else depth_low.new_zeros(())
+    conf = (sum(confidence_regularizer(lg) for lg in logit_terms) / len(logit_terms)
+            if logit_terms else depth_low.new_zeros(()))
+    total = weights.flow * flow + weights.residual * resid + weights.confidence * conf
+    return total, {"flow": float(flow), "residual": float(resid), "confidence": float(conf)}
+
+
+def semi_supervised_loss(
+    images: torch.Tensor,
+    intrinsics: torch.Tensor,
+    depth_outputs: Sequence,
+    depth_poses: torch.Tensor,
+    motion_outputs: Sequence,
+    poses_gt: torch.Tensor | None,
+    weights: LossWeights = LossWeights(),
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """``L_semi = photo_depth L_photo(depth) + smooth L_smooth + photo_motion L_photo(motion) + se3 L_se3``.
+
+    ``L_photo(depth)`` warps every neighbour into the keyframe with each predicted depth and the
+    poses the depth network used; ``L_photo(motion)`` does so with every predicted pose set and the
+    final depth; edge-aware smoothness applies to all pixels; ``L_se3`` compares every pose set
+    with the known poses (when given). All in the internal unit.
+
+    Args:
+        images: ``[B, N, 3, H, W]``; intrinsics: ``[B, 4]`` at full resolution.
+        depth_outputs: DepthOutputs per iteration; depth_poses: ``[B, N, 4, 4]``.
+        motion_outputs: MotionOutputs per motion call; poses_gt: ``[B, N, 4, 4]`` or None.
+    """
+    from .geometry import warp
+
+    key = images[:, 0]
+    N = images.shape[1]
+
+    def photo(depth, poses):
+        warped, valid = [], []
+        for j in range(1, N):
+            w_, v_ = warp(images[:, j], depth, relative_pose(poses[:, 0], poses[:, j]), intrinsics)
+            warped.append(w_)
+            valid.append(v_)
+        return photometric_loss(key, warped, valid)
+
+    depths = [d for out in depth_outputs for d in out.depths]
+    seq = sequence_weights(len(depths), weights.gamma)
+    photo_d = sum(w * photo(d, depth_poses) for w, d in zip(seq, depths))
+    smooth = sum(w * edge_aware_smoothness(d, key) for w, d in zip(seq, depths))
+    pose_sets = [p for out in motion_outputs for p in out.poses]
+    final_depth = depths[-1].detach()
+    seq_m = sequence_weights(len(pose_sets), weights.gamma) if pose_sets else []
+    photo_m = sum(w * photo(final_depth, p) for w, p in zip(seq_m, pose_sets)) if pose_sets else key.new_zeros(())
+    se3 = (sum(w * se3_loss(p, poses_gt) for w, p in zip(seq_m, pose_sets))
+           if pose_sets and poses_gt is not None else key.new_zeros(()))
+    total = (weights.photo_depth * photo_d + weights.smooth * smooth + weights.photo_motion * photo_m
+             + weights.se3 * se3)
+    return total, {"photo_depth": float(photo_d), "smooth": float(smooth), "photo_motion": float(photo_m),
+                   "se3": float(se3)}

@@ -1,0 +1,42 @@
+"""``deepv2cd train``: run a training configuration (two stages, resumable, torchrun-ready)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+NAME = "train"
+HELP = "train a model from a YAML configuration (resumable; torchrun for several GPUs)"
+DESCRIPTION = """Train DeepV2cD (or plain DeepV2D with model.uncertainty_head=false) from a YAML file that
+holds every setting; --set KEY=VALUE overrides any one of them (dotted keys, list indices, YAML
+values). Checkpoints are written atomically every checkpoint_every steps and at exit (Ctrl-C saves
+and exits); --resume continues a killed run from its last checkpoint with the same result."""
+EXAMPLE = """examples:
+  deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/cpu
+  deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/cpu --resume
+  deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/quick --set stages.1.steps=50
+  torchrun --nproc_per_node 4 -m deepv2cd train --config configs/paper-vkitti2-kitti.yaml --out runs/paper"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--config", required=True, help="YAML file with the run's settings")
+    parser.add_argument("--out", default=None, help="run folder (default: runs/<config name>)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one setting, e.g. --set stages.0.steps=100 (repeatable)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from ..train import Trainer, load_config
+
+    config = load_config(args.config, args.overrides)
+    out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    command = "deepv2cd " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    model_path = Trainer(config, out, resume=args.resume, command=command,
+                         show_progress=not args.no_progress).run()
+    if model_path is not None:
+        print(f"model written to {model_path}.safetensors (+ .json)")
+    return 0

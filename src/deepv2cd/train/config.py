@@ -1,0 +1,278 @@
+"""Training configuration: dataclasses loaded from YAML, every key checked, any key overridable.
+
+A config file holds every setting of a run::
+
+    model: {preset: cpu}              # a preset name plus ModelConfig overrides
+    seed: 0
+    stages:
+      - {name: motion, kind: motion, data: synthdrive, steps: 500, batch_size: 2}
+      - {name: dense, kind: joint, data: synthdrive, steps: 3000, batch_size: 2}
+      - {name: lidar, kind: joint, data: synthdrive-lidar, steps: 1500, batch_size: 2}
+
+and ``deepv2cd train --config F --set stages.1.steps=100 --set loss.focal=0.004`` overrides any
+one setting (values are parsed as YAML). A key that does not exist is an error naming it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..losses import LossWeights
+
+STAGE_KINDS = ("motion", "joint")
+MODES = ("supervised", "semi")
+
+
+@dataclass
+class StageConfig:
+    """One training stage.
+
+    Attributes:
+        name: a label (logs, checkpoints).
+        kind: ``"motion"`` (stage 1: the motion network alone on ground-truth depth, perturbed
+            input poses) or ``"joint"`` (stage 2: both networks on the combined loss).
+        data: a data-set name of :mod:`deepv2cd.data.registry` (``synthdrive``, ``vkitti2``, ...).
+        root: its root folder (None for ``synthdrive``).
+        split_file: optional split file.
+        train_clips: use only the first K training clips (None = all): small sets repeat clips,
+            which the prediction cache needs.
+        steps: optimiser steps of this stage.
+        batch_size: clips per step (per process under torchrun).
+        lr_depth, lr_motion: RMSProp learning rates (paper: 1e-3 and 1e-4).
+        lr_decay_at, lr_decay: both rates are multiplied by ``lr_decay`` after this fraction of the
+            stage's steps (paper: x0.2 at 80 %).
+        gt_pose_fraction: in a joint stage, the depth network gets ground-truth poses for this
+            fraction of the steps, then the predicted ones.
+        gt_depth_start, gt_depth_end: probability that the motion network gets ground-truth depth
+            rather than the cached prediction, decaying linearly over the stage.
+        pose_noise: stage-1 pose perturbation ``exp(delta * N(0, 1))``, delta per tangent coordinate.
+        mode: ``"supervised"`` or ``"semi"`` (photometric + pose losses, no depth ground truth).
+    """
+
+    name: str = "stage"
+    kind: str = "joint"
+    data: str = "synthdrive"
+    root: str | None = None
+    split_file: str | None = None
+    train_clips: int | None = None
+    steps: int = 1000
+    batch_size: int = 2
+    lr_depth: float = 1e-3
+    lr_motion: float = 1e-4
+    lr_decay_at: float = 0.8
+    lr_decay: float = 0.2
+    gt_pose_fraction: float = 0.1
+    gt_depth_start: float = 1.0
+    gt_depth_end: float = 0.2
+    pose_noise: tuple[float, ...] = (0.01, 0.01, 0.05, 0.005, 0.02, 0.005)
+    mode: str = "supervised"
+
+    def validate(self, where: str) -> None:
+        if self.kind not in STAGE_KINDS:
+            raise ValueError(f"{where}.kind: expected one of {STAGE_KINDS}, got {self.kind!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"{where}.mode: expected one of {MODES}, got {self.mode!r}")
+        if self.steps < 0 or self.batch_size < 1:
+            raise ValueError(f"{where}: steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
+        if len(self.pose_noise) != 6:
+            raise ValueError(f"{where}.pose_noise: expected 6 values [v, w], got {list(self.pose_noise)}")
+        for name in ("gt_pose_fraction", "gt_depth_start", "gt_depth_end", "lr_decay_at"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")
+
+
+@dataclass
+class AugmentConfig:
+    """Colour (gamma, brightness, per-channel gain, each with probability ``p``) and flips."""
+
+    color: bool = True
+    flip: bool = True
+    p: float = 0.5
+    gamma: tuple[float, float] = (0.9, 1.1)
+    brightness: tuple[float, float] = (0.8, 1.2)
+    gain: tuple[float, float] = (0.9, 1.1)
+
+
+@dataclass
+class TrainConfig:
+    """A whole run.
+
+    Attributes:
+        model: ``{"preset": name, **ModelConfig overrides}``.
+        stages: the stages, run in order (sequential multi-data-set training is a list of stages).
+        loss: :class:`~deepv2cd.losses.LossWeights` overrides.
+        augment: augmentation settings.
+        seed: seeds everything; with ``deterministic`` a resumed run ends with the same weights.
+        optimizer: ``"rmsprop"`` (the paper's) or ``"adam"``.
+        grad_clip: element-wise gradient clipping bound (paper: 1).
+        checkpoint_every: save a resumable checkpoint every K steps (and at exit).
+        val_every: validate every K steps (0 = only at the end of each stage).
+        val_clips: clips of the held-out validation split.
+        log_every: TensorBoard scalars every K steps (images every ``10 * log_every``).
+        device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
+        num_workers: data-loading worker processes.
+        threads: torch intra-op threads on CPU (0 = torch's default).
+        deterministic: ``torch.use_deterministic_algorithms``.
+    """
+
+    model: dict[str, Any] = field(default_factory=lambda: {"preset": "cpu"})
+    stages: list[StageConfig] = field(default_factory=lambda: [StageConfig()])
+    loss: LossWeights = field(default_factory=LossWeights)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    seed: int = 0
+    optimizer: str = "rmsprop"
+    grad_clip: float = 1.0
+    checkpoint_every: int = 200
+    val_every: int = 0
+    val_clips: int = 16
+    log_every: int = 20
+    device: str = "auto"
+    num_workers: int = 0
+    threads: int = 0
+    deterministic: bool = False
+
+    def validate(self) -> None:
+        if not self.stages:
+            raise ValueError("stages: a run needs at least one stage")
+        for i, stage in enumerate(self.stages):
+            stage.validate(f"stages.{i}")
+        if self.optimizer not in ("rmsprop", "adam"):
+            raise ValueError(f"optimizer: expected 'rmsprop' or 'adam', got {self.optimizer!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        if self.checkpoint_every < 1 or self.log_every < 1:
+            raise ValueError("checkpoint_every and log_every must be >= 1")
+        self.model_config()  # raises on a bad model section
+
+    def model_config(self):
+        from ..models import ModelConfig
+
+        spec = dict(self.model)
+        preset = spec.pop("preset", "cpu")
+        base = ModelConfig.preset(preset).to_dict()
+        for key in spec:
+            if key not in base:
+                raise ValueError(f"model.{key}: unknown ModelConfig field")
+        base.update(spec)
+        return ModelConfig.from_dict(base)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _to_plain(dataclasses.asdict(self))
+
+
+def _to_plain(value):
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_to_plain(v) for v in value]
+    return value
+
+
+def _build(cls, data: Any, where: str):
+    """Instantiate dataclass ``cls`` from a plain dict, checking every key and type."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        path = f"{where}.{key}" if where else key
+        if key not in known:
+            raise ValueError(f"{path}: unknown setting (known: {', '.join(sorted(known))})")
+        kwargs[key] = _coerce(hints[key], value, path)
+    return cls(**kwargs)
+
+
+def _coerce(kind, value, path):
+    origin = typing.get_origin(kind)
+    args = typing.get_args(kind)
+    if dataclasses.is_dataclass(kind):
+        return _build(kind, value, path)
+    if origin is list and args and dataclasses.is_dataclass(args[0]):
+        if not isinstance(value, list):
+            raise ValueError(f"{path}: expected a list, got {type(value).__name__}")
+        return [_build(args[0], v, f"{path}.{i}") for i, v in enumerate(value)]
+    if origin is typing.Union or str(origin) == "types.UnionType":
+        if value is None and type(None) in args:
+            return None
+        kind = next(a for a in args if a is not type(None))
+        return _coerce(kind, value, path)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{path}: expected a list, got {value!r}")
+        return tuple(float(v) if args and args[0] is float else v for v in value)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{path}: expected a number, got {value!r}")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{path}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``"a.b.0.c=value"`` (value parsed as YAML) to the plain config dict ``data`` in place."""
+    if "=" not in assignment:
+        raise ValueError(f"--set {assignment}: expected KEY=VALUE")
+    key, raw = assignment.split("=", 1)
+    value = yaml.safe_load(raw)
+    parts = key.strip().split(".")
+    node: Any = data
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ValueError(f"--set {key}: {part!r} is not an index of a list of {len(node)}")
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+        else:
+            if last:
+                node[part] = value
+            else:
+                node = node.setdefault(part, {})
+
+
+def load_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
+    """Read a YAML config, apply ``--set`` overrides, validate.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: unparsable YAML, unknown key, wrong type or bad value (naming the key).
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: config file not found")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping of settings at the top level")
+    data = TrainConfig().to_dict() | data
+    data["stages"] = [StageConfig().__dict__ | s if isinstance(s, dict) else s for s in data.get("stages", [])]
+    data["stages"] = [_to_plain(s) for s in data["stages"]]
+    for assignment in overrides or []:
+        apply_override(data, assignment)
+    config = _build(TrainConfig, data, "")
+    config.validate()
+    return config

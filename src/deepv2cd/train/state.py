@@ -1,0 +1,164 @@
+"""Resumable training state without pickle: tensors in safetensors, everything else in JSON.
+
+A training checkpoint is a pair of files in the run's ``checkpoints/`` folder,
+``state-<step>.safetensors`` (model weights, optimiser tensors, the torch random state) and
+``state-<step>.json`` (step, stage, optimiser scalars, numpy and Python random states, the
+prediction cache index, the run's configuration, and the SHA-256 of its tensor file). Both are
+written atomically, then the one-line file ``latest`` is atomically switched to the new pair and
+older pairs are deleted. A kill at any moment therefore leaves ``latest`` naming a complete pair.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from ..utils.atomic import atomic_path, atomic_write_text
+
+
+def _flatten_optimizer(opt_state: dict, prefix: str, tensors: dict[str, torch.Tensor]) -> dict:
+    """Move every tensor of an optimiser ``state_dict`` into ``tensors``; return the JSON rest."""
+    state_json: dict[str, Any] = {}
+    for pid, entries in opt_state["state"].items():
+        state_json[str(pid)] = {}
+        for name, value in entries.items():
+            if isinstance(value, torch.Tensor):
+                key = f"{prefix}.{pid}.{name}"
+                tensors[key] = value.detach().cpu().contiguous()
+                state_json[str(pid)][name] = {"tensor": key}
+            else:
+                state_json[str(pid)][name] = {"value": value}
+    return {"state": state_json, "param_groups": opt_state["param_groups"]}
+
+
+def _unflatten_optimizer(data: dict, tensors: dict[str, torch.Tensor]) -> dict:
+    state = {}
+    for pid, entries in data["state"].items():
+        state[int(pid)] = {
+            name: tensors[v["tensor"]] if "tensor" in v else v["value"] for name, v in entries.items()
+        }
+    return {"state": state, "param_groups": data["param_groups"]}
+
+
+def random_states() -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The torch, numpy and Python random states (tensor part, JSON part)."""
+    np_state = np.random.get_state()
+    py_state = random.getstate()
+    return {"rng.torch": torch.get_rng_state()}, {
+        "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])],
+        "python": [py_state[0], list(py_state[1]), py_state[2]],
+    }
+
+
+def set_random_states(tensors: dict[str, torch.Tensor], data: dict[str, Any]) -> None:
+    torch.set_rng_state(tensors["rng.torch"])
+    n = data["numpy"]
+    np.random.set_state((n[0], np.asarray(n[1], dtype=np.uint32), n[2], n[3], n[4]))
+    p = data["python"]
+    random.setstate((p[0], tuple(p[1]), p[2]))
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def save_training_state(
+    folder: str | os.PathLike,
+    step: int,
+    model: torch.nn.Module,
+    optimizers: dict[str, torch.optim.Optimizer],
+    info: dict[str, Any],
+) -> Path:
+    """Write the pair for ``step`` into ``folder``, point ``latest`` at it, delete older pairs.
+
+    Args:
+        folder: the run's checkpoint folder.
+        step: the global step the state belongs to (names the files).
+        model: the (unwrapped) model.
+        optimizers: name -> optimiser.
+        info: JSON-serialisable run information (step, stage, cache index, config, ...).
+
+    Returns:
+        The path of the pair without suffix.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = folder / f"state-{step:08d}"
+    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    opt_json = {name: _flatten_optimizer(opt.state_dict(), f"opt.{name}", tensors) for name, opt in optimizers.items()}
+    rng_tensors, rng_json = random_states()
+    tensors.update(rng_tensors)
+    weights = stem.with_suffix(".safetensors")
+    with atomic_path(weights) as tmp:
+        save_file(tensors, str(tmp))
+    meta = {"info": info, "optimizers": opt_json, "random": rng_json, "tensors_sha256": _digest(weights)}
+    atomic_write_text(stem.with_suffix(".json"), json.dumps(meta, indent=1))
+    atomic_write_text(folder / "latest", stem.name + "\n")
+    for old in folder.glob("state-*"):
+        if old.name.split(".")[0] != stem.name:
+            old.unlink(missing_ok=True)
+    return stem
+
+
+def latest_state(folder: str | os.PathLike) -> Path | None:
+    """The newest complete pair in ``folder`` (path without suffix), or None when there is none."""
+    pointer = Path(folder) / "latest"
+    if not pointer.is_file():
+        return None
+    return Path(folder) / pointer.read_text().strip()
+
+
+def load_training_state(
+    stem: str | os.PathLike,
+    model: torch.nn.Module,
+    optimizers: dict[str, torch.optim.Optimizer],
+    restore_random: bool = True,
+) -> dict[str, Any]:
+    """Restore what :func:`save_training_state` wrote (``stem`` = pair path without suffix).
+
+    Optimisers absent from the checkpoint (a stage that had just finished) keep their fresh state.
+
+    Returns:
+        The ``info`` dict.
+
+    Raises:
+        FileNotFoundError, ValueError: missing, truncated or mismatched files (one line naming the file).
+    """
+    stem = Path(stem)
+    weights, meta_path = stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+    for p in (weights, meta_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: training checkpoint not found")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{meta_path}: not a training checkpoint ({exc})") from None
+    if meta.get("tensors_sha256") != _digest(weights):
+        raise ValueError(f"{weights}: does not match {meta_path.name} (interrupted write or foreign file)")
+    try:
+        tensors = load_file(str(weights))
+    except Exception as exc:  # safetensors raises its own error types
+        raise ValueError(f"{weights}: unreadable training checkpoint ({exc})") from None
+    model_state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    missing, unexpected = model.load_state_dict(model_state, strict=False)
+    if missing or unexpected:
+        raise ValueError(f"{weights}: weights do not match the model "
+                         f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    for name, opt in optimizers.items():
+        if name in meta["optimizers"]:
+            opt.load_state_dict(_unflatten_optimizer(meta["optimizers"][name], tensors))
+    if restore_random:
+        set_random_states(tensors, meta["random"])
+    return meta["info"]

@@ -1,0 +1,421 @@
+"""The training loop: stages in order, resumable, distributed, logged.
+
+The order of clips and every random draw (augmentation, pose noise, cache coin flips) is a pure
+function of ``(seed, stage, step, rank)``, and the optimiser, step, random states and prediction
+cache index are in every checkpoint; a run killed at any moment and resumed with ``--resume``
+therefore ends with the same weights as one that was never interrupted (on CPU with
+``deterministic: true``).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
+
+from ..data.clip import collate
+from ..data.registry import DataRequest, build_dataset
+from ..utils.atomic import atomic_write_text
+from . import distributed as D
+from .augment import augment_clip
+from .cache import PredictionCache, clip_key
+from .config import StageConfig, TrainConfig
+from .state import latest_state, load_training_state, save_training_state
+from .steps import joint_step, motion_step
+from .validate import validate
+
+RUN_FILE = "run.json"
+
+
+class _StepClips(Dataset):
+    """Yields augmented clips for ``(index, step, slot)`` requests: augmentation seeded per request."""
+
+    def __init__(self, dataset: Dataset, config: TrainConfig, stage_index: int, rank: int):
+        self.dataset = dataset
+        self.config = config
+        self.stage_index = stage_index
+        self.rank = rank
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, request: tuple[int, int, int]):
+        index, step, slot = request
+        gen = torch.Generator().manual_seed(_mix(self.config.seed, self.stage_index, step, self.rank, slot, 1))
+        return augment_clip(self.dataset[index], self.config.augment, gen)
+
+
+class _StepBatches:
+    """Batches of ``(index, step, slot)`` for steps ``start..stop`` of a stage, epoch by epoch."""
+
+    def __init__(self, sampler: DistributedSampler, batch_size: int, start: int, stop: int):
+        self.sampler = sampler
+        self.batch_size = batch_size
+        self.start, self.stop = start, stop
+        self.per_epoch = len(sampler) // batch_size
+        if self.per_epoch == 0:
+            raise ValueError(f"the training split has {len(sampler)} clips per process, fewer than batch_size "
+                             f"{batch_size}")
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def __iter__(self):
+        epoch, order = None, None
+        for step in range(self.start, self.stop):
+            e = step // self.per_epoch
+            if e != epoch:
+                epoch = e
+                self.sampler.set_epoch(e)
+                order = list(self.sampler)
+            pos = (step % self.per_epoch) * self.batch_size
+            yield [(order[pos + k], step, k) for k in range(self.batch_size)]
+
+
+def _mix(*values: int) -> int:
+    """A 63-bit seed from several integers (splitmix-style), stable across runs and platforms."""
+    h = 0x9E3779B97F4A7C15
+    for v in values:
+        h ^= (int(v) + 0x9E3779B97F4A7C15 + (h << 6) + (h >> 2)) & 0xFFFFFFFFFFFFFFFF
+        h = (h * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    return h & 0x7FFFFFFFFFFFFFFF
+
+
+@dataclass
+class RunPaths:
+    out: Path
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.out / "checkpoints"
+
+    @property
+    def cache(self) -> Path:
+        return self.out / "cache"
+
+    @property
+    def logs(self) -> Path:
+        return self.out / "tensorboard"
+
+    @property
+    def run_file(self) -> Path:
+        return self.out / RUN_FILE
+
+    @property
+    def model(self) -> Path:
+        return self.out / "model"
+
+
+def prepare_out_dir(out: Path, config: TrainConfig, resume: bool) -> None:
+    """Refuse to overwrite: a fresh run needs an empty or new ``--out``; ``--resume`` needs a run there.
+
+    Raises:
+        ValueError: ``out`` holds another run (without ``--resume``) or other files, or ``--resume``
+            finds no checkpoint, or the resumed run's configuration differs.
+    """
+    paths = RunPaths(out)
+    if resume:
+        if not paths.run_file.is_file() or latest_state(paths.checkpoints) is None:
+            raise ValueError(f"--resume: {out} holds no run to resume (no {RUN_FILE} or checkpoint)")
+        saved = json.loads(paths.run_file.read_text())["config"]
+        if saved != config.to_dict():
+            diff = sorted(k for k in set(saved) | set(config.to_dict()) if saved.get(k) != config.to_dict().get(k))
+            raise ValueError(f"--resume: the configuration differs from the run in {out} (settings: {', '.join(diff)})")
+        return
+    if out.exists():
+        if paths.run_file.is_file():
+            raise ValueError(f"--out {out}: holds another run; use --resume to continue it or choose another --out")
+        if any(out.iterdir()):
+            raise ValueError(f"--out {out}: folder exists and is not empty; choose another --out")
+
+
+class Trainer:
+    """Runs a :class:`TrainConfig` into ``out``.
+
+    Args:
+        config: the validated run configuration.
+        out: the run folder (checkpoints, cache, TensorBoard logs, final model).
+        resume: continue the run in ``out`` from its latest checkpoint.
+        command: the command line, recorded with the final model.
+        show_progress: a tqdm bar on rank 0.
+    """
+
+    def __init__(self, config: TrainConfig, out: str | Path, resume: bool = False, command: str = "",
+                 show_progress: bool = True, stop_after: int | None = None):
+        from ..models import DeepV2cD
+
+        self.config = config
+        self.paths = RunPaths(Path(out))
+        self.resume = resume
+        self.command = command
+        self.show_progress = show_progress
+        self.stop_after = stop_after  # stop (with a checkpoint) after this global step: tests use it
+        self.info = D.setup(config.device)
+        if config.threads > 0 and self.info.device.type == "cpu":
+            torch.set_num_threads(config.threads)
+        if config.deterministic:
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.manual_seed(config.seed)
+        if self.info.is_main:
+            prepare_out_dir(self.paths.out, config, resume)
+        D.barrier(self.info)
+        self.model_config = config.model_config()
+        self.model = DeepV2cD(self.model_config).to(self.info.device)
+        self.net = D.wrap(EntryPoints(self.model), self.info)
+        self.cache = PredictionCache(self.paths.cache)
+        self.writer = None
+        self._interrupted = False
+        self.skipped_steps = 0
+        self.history: list[dict[str, Any]] = []
+
+    # ----------------------------------------------------------------------------------------------
+    def _optimizers(self, stage: StageConfig) -> dict[str, torch.optim.Optimizer]:
+        make = {
+            "rmsprop": lambda params, lr: torch.optim.RMSprop(params, lr=lr),
+            "adam": lambda params, lr: torch.optim.Adam(params, lr=lr),
+        }[self.config.optimizer]
+        opts = {"motion": make(self.model.motion.parameters(), stage.lr_motion)}
+        if stage.kind == "joint":
+            opts["depth"] = make(self.model.depth.parameters(), stage.lr_depth)
+        return opts
+
+    def _set_lr(self, opts, stage: StageConfig, step_in_stage: int) -> None:
+        factor = stage.lr_decay if step_in_stage >= stage.lr_decay_at * stage.steps else 1.0
+        for name, opt in opts.items():
+            base = stage.lr_depth if name == "depth" else stage.lr_motion
+            for group in opt.param_groups:
+                group["lr"] = base * factor
+
+    def _dataset(self, stage: StageConfig, split: str, limit: int | None) -> Dataset:
+        cfg = self.model_config
+        req = DataRequest(name=stage.data, root=stage.root, split=split, split_file=stage.split_file,
+                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit)
+        return build_dataset(req)
+
+    def _writer(self):
+        if self.writer is None and self.info.is_main:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.paths.logs))
+        return self.writer
+
+    # ----------------------------------------------------------------------------------------------
+    def run(self) -> Path | None:
+        """Train every stage; returns the path of the final model (rank 0), or None if interrupted."""
+        start_stage, start_step, global_step = 0, 0, 0
+        resumed_state = latest_state(self.paths.checkpoints) if self.resume else None
+        elapsed_before = 0.0
+        if resumed_state is not None:
+            meta = json.loads(resumed_state.with_suffix(".json").read_text())["info"]
+            start_stage, start_step, global_step = meta["stage"], meta["step_in_stage"], meta["global_step"]
+            elapsed_before = meta.get("elapsed_s", 0.0)
+            self.history = meta.get("history", [])
+            self.skipped_steps = meta.get("skipped_steps", 0)
+        elif self.info.is_main:
+            atomic_write_text(self.paths.run_file, json.dumps({"config": self.config.to_dict(),
+                                                               "command": self.command}, indent=1))
+        self._t0 = time.time() - elapsed_before
+        previous = signal.signal(signal.SIGINT, self._on_sigint) if self.info.is_main else None
+        try:
+            for s_index in range(start_stage, len(self.config.stages)):
+                stage = self.config.stages[s_index]
+                first = start_step if s_index == start_stage else 0
+                global_step = self._run_stage(s_index, stage, first, global_step, resumed_state)
+                resumed_state = None
+                if self._interrupted or (self.stop_after is not None and global_step >= self.stop_after):
+                    return None
+            return self._finish(global_step)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+            if self.writer is not None:
+                self.writer.close()
+            D.cleanup(self.info)
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self._interrupted:  # a second Ctrl-C stops at once
+            raise KeyboardInterrupt
+        self._interrupted = True
+        print("\ninterrupted: saving a checkpoint, then exiting (Ctrl-C again to stop at once)", file=sys.stderr)
+
+    def _run_stage(self, s_index: int, stage: StageConfig, first: int, global_step: int, resumed_state) -> int:
+        dataset = self._dataset(stage, "train", stage.train_clips)
+        sampler = DistributedSampler(dataset, num_replicas=self.info.world_size, rank=self.info.rank, shuffle=True,
+                                     seed=self.config.seed + s_index, drop_last=True)
+        opts = self._optimizers(stage)
+        if resumed_state is not None:
+            info = load_training_state(resumed_state, self.model, opts)
+            self.cache.index = dict(info.get("cache_index", {}))
+            self.cache.prune()
+        batches = _StepBatches(sampler, stage.batch_size, first, stage.steps)
+        loader = DataLoader(_StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
+                            collate_fn=collate, num_workers=self.config.num_workers)
+        self.net.train()
+        bar = None
+        if self.info.is_main and self.show_progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=stage.steps, initial=first, desc=f"{stage.name} ({stage.kind})", dynamic_ncols=True)
+        step = first
+        t_last, n_last = time.time(), 0
+        for batch in loader:
+            batch = batch.to(self.info.device)
+            self._set_lr(opts, stage, step)
+            gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, step, self.info.rank, 0, 2))
+            for opt in opts.values():
+                opt.zero_grad(set_to_none=True)
+            if stage.kind == "motion":
+                result = motion_step(self.net_module, batch, stage, self.config, gen)
+            else:
+                result = joint_step(self.net_module, batch, stage, self.config, gen, step / max(stage.steps, 1),
+                                    self.cache)
+            bad = not bool(torch.isfinite(result.loss))
+            if not bad:
+                result.loss.backward()
+                bad = any(p.grad is not None and not bool(torch.isfinite(p.grad).all())
+                          for p in self.model.parameters())
+            if D.all_flag(bad, self.info):
+                self.skipped_steps += 1
+                warnings.warn(f"step {global_step}: non-finite loss or gradient, step skipped", stacklevel=1)
+                for opt in opts.values():
+                    opt.zero_grad(set_to_none=True)
+            else:
+                torch.nn.utils.clip_grad_value_(self.model.parameters(), self.config.grad_clip)
+                for opt in opts.values():
+                    opt.step()
+                if result.depth is not None:
+                    for b in range(result.depth.shape[0]):
+                        meta = batch.meta[b]
+                        self.cache.put(clip_key(meta), result.depth[b], global_step)
+            step += 1
+            global_step += 1
+            n_last += batch.images.shape[0]
+            if self.info.is_main:
+                self._log(global_step, stage, result, bad, batch)
+                if bar is not None:
+                    rate = n_last / max(time.time() - t_last, 1e-9)
+                    bar.set_postfix(loss=f"{float(result.loss):.4f}", clips_s=f"{rate:.2f}")
+                    bar.update(1)
+                    if n_last > 50:
+                        t_last, n_last = time.time(), 0
+            done = step >= stage.steps
+            stop = self._interrupted or (self.stop_after is not None and global_step >= self.stop_after)
+            if (self.config.val_every and global_step % self.config.val_every == 0) or done:
+                self._validate(global_step, stage)
+            if global_step % self.config.checkpoint_every == 0 or done or stop:
+                self._checkpoint(s_index, step, global_step, opts, stage, done)
+            if stop:
+                break
+        if bar is not None:
+            bar.close()
+        return global_step
+
+    @property
+    def net_module(self):
+        """The model for the step functions: DDP-wrapped when distributed (its methods are the model's)."""
+        return _DDPView(self.net, self.model) if self.info.enabled else self.model
+
+    def _log(self, global_step: int, stage: StageConfig, result, bad: bool, batch) -> None:
+        if global_step % self.config.log_every != 0:
+            return
+        writer = self._writer()
+        writer.add_scalar(f"loss/{stage.name}", float(result.loss), global_step)
+        for k, v in result.parts.items():
+            writer.add_scalar(f"parts/{k}", v, global_step)
+        if result.depth is not None and global_step % (10 * self.config.log_every) == 0:
+            from ..viz import colorize
+
+            writer.add_image("depth", colorize(result.depth[0], "magma_r"), global_step, dataformats="HWC")
+            if result.sigma is not None:
+                writer.add_image("sigma", colorize(result.sigma[0], "viridis"), global_step, dataformats="HWC")
+            gt = batch.depth[0]
+            err = (result.depth[0] - gt).abs() / gt.clamp_min(1e-3)
+            writer.add_image("abs_rel_error", colorize(err, "inferno", 0, 0.3, valid=gt > 0), global_step,
+                             dataformats="HWC")
+
+    def _validate(self, global_step: int, stage: StageConfig) -> None:
+        if not self.info.is_main or stage.kind == "motion" or self.config.val_clips <= 0:
+            return
+        try:
+            val = self._dataset(stage, "val", self.config.val_clips)
+        except ValueError as exc:  # a data set without a validation split
+            warnings.warn(f"validation skipped: {exc}", stacklevel=1)
+            return
+        metrics = validate(self.model, val)
+        self.history.append({"global_step": global_step, "stage": stage.name, **metrics})
+        writer = self._writer()
+        for k, v in metrics.items():
+            writer.add_scalar(f"val/{k}", v, global_step)
+        print(f"[val] step {global_step} ({stage.name}): " + ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()),
+              file=sys.stderr)
+
+    def _checkpoint(self, s_index: int, step: int, global_step: int, opts, stage: StageConfig, done: bool) -> None:
+        if not self.info.is_main:
+            D.barrier(self.info)
+            return
+        # a finished stage resumes at the start of the next one, with fresh optimisers
+        next_stage, next_step = (s_index + 1, 0) if done else (s_index, step)
+        info = {
+            "stage": next_stage, "step_in_stage": next_step, "global_step": global_step,
+            "cache_index": dict(self.cache.index), "elapsed_s": time.time() - self._t0,
+            "history": self.history, "skipped_steps": self.skipped_steps,
+        }
+        save_training_state(self.paths.checkpoints, global_step, self.model, {} if done else opts, info)
+        self.cache.prune()
+        D.barrier(self.info)
+
+    def _finish(self, global_step: int) -> Path | None:
+        if not self.info.is_main:
+            return None
+        record = {
+            "config": self.config.to_dict(),
+            "command": self.command,
+            "steps": global_step,
+            "stages": [{"name": s.name, "kind": s.kind, "data": s.data, "steps": s.steps} for s in self.config.stages],
+            "wall_time_s": round(time.time() - self._t0, 1),
+            "skipped_steps": self.skipped_steps,
+            "validation": self.history,
+            "final_validation": self.history[-1] if self.history else None,
+            "torch": torch.__version__,
+        }
+        self.model.save(self.paths.model, record=record)
+        return self.paths.model
+
+
+class EntryPoints(torch.nn.Module):
+    """A module whose ``forward(entry, ...)`` calls the model's ``motion_only`` or ``depth_only``.
+
+    DistributedDataParallel synchronises the gradients of calls that go through its ``forward``;
+    wrapping this module (which holds the model's parameters) sends both entry points through it.
+    """
+
+    def __init__(self, model: torch.nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, entry: str, *args, **kwargs):
+        if entry not in ("motion_only", "depth_only"):
+            raise ValueError(f"entry: expected 'motion_only' or 'depth_only', got {entry!r}")
+        return getattr(self.model, entry)(*args, **kwargs)
+
+
+class _DDPView:
+    """The step functions' view of a distributed model: its entry points, through DDP."""
+
+    def __init__(self, ddp: torch.nn.Module, model: torch.nn.Module):
+        self._ddp = ddp
+        self.config = model.config
+
+    def motion_only(self, *args, **kwargs):
+        return self._ddp("motion_only", *args, **kwargs)
+
+    def depth_only(self, *args, **kwargs):
+        return self._ddp("depth_only", *args, **kwargs)

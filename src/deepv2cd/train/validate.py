@@ -1,0 +1,42 @@
+"""Validation during training: depth metrics and AUSE on a held-out split."""
+
+from __future__ import annotations
+
+import torch
+
+from ..data.clip import collate
+
+
+@torch.no_grad()
+def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
+    """Median-scaled depth metrics and the AUSE (abs rel) of sigma and entropy on ``dataset``.
+
+    The protocol is the SynthDrive one of :mod:`deepv2cd.eval` (per-image median scaling, depth
+    capped to the model's range); it is the same code that ``deepv2cd eval`` runs.
+    """
+    from ..eval import depth_metrics, sparsification
+
+    was_training = model.training
+    model.eval()
+    preds, sigmas, entropies, gts = [], [], [], []
+    for start in range(0, len(dataset), batch_size):
+        batch = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
+        dev = next(model.parameters()).device
+        pred = model.predict(batch.images.to(dev), batch.intrinsics.to(dev))
+        preds.append(pred.depth.cpu())
+        entropies.append(pred.entropy.cpu())
+        sigmas.append(None if pred.sigma is None else pred.sigma.cpu())
+        gts.append(batch.depth)
+    model.train(was_training)
+    pred = torch.cat(preds)
+    gt = torch.cat(gts)
+    cfg = model.config
+    metrics, scales = depth_metrics(pred, gt, scaling="median", min_depth=cfg.min_depth, max_depth=cfg.max_depth,
+                                    return_scales=True)
+    out = {k: float(v) for k, v in metrics.items()}
+    scaled = pred * torch.as_tensor(scales, dtype=pred.dtype).view(-1, 1, 1)
+    mask = (gt > cfg.min_depth) & (gt < cfg.max_depth)
+    out["ause_entropy"] = float(sparsification(scaled, gt, torch.cat(entropies), mask=mask)["abs_rel"]["ause"])
+    if sigmas[0] is not None:
+        out["ause_sigma"] = float(sparsification(scaled, gt, torch.cat(sigmas), mask=mask)["abs_rel"]["ause"])
+    return out

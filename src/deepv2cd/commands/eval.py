@@ -1,0 +1,140 @@
+"""``deepv2cd eval``: a checkpoint on a data set's test split, with that data set's published protocol."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "eval"
+HELP = "evaluate a checkpoint on a data set (metrics.json and a report)"
+DESCRIPTION = """\
+Run a checkpoint on the test split of a data set and evaluate it with the data set's protocol:
+the seven depth metrics (per image, then averaged, after per-image scale alignment), abs rel on
+moving objects and on the static scene where a moving-object mask exists, sparsification curves
+(AUSE, AURG) of the learned sigma and of the entropy against random and oracle rankings, metrics
+after keeping the X % most certain pixels, and pose errors.
+
+Protocols (docs/evaluation.md): synthdrive and synthdrive-lidar (the fixed SynthDrive test split,
+full frame), vkitti2 (full frame), kitti-eigen / kitti-eigen-improved / kitti2015 (native
+resolution, Garg crop), cityscapes (Manydepth's crop). Ground truth in (0.001, 80) m.
+
+Writes --out/metrics.json (every setting under "protocol"), and unless --no-report,
+--out/report.md and report.html with the paper's tables, the sparsification plot and sample
+images. The folder is built under a temporary name and appears only when complete."""
+EXAMPLE = """\
+examples:
+  deepv2cd eval --checkpoint weights/deepv2cd-cpu-synthdrive --data synthdrive --limit 8 --out eval_synth
+  deepv2cd eval --checkpoint model --data kitti-eigen-improved --root /data/kitti_raw --out eval_kitti
+  deepv2cd eval --checkpoint model --data cityscapes --root /data/cityscapes --scaling ratio_of_medians"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ..data.registry import DATASETS
+    from ..eval.protocols import CROPS, SCALINGS
+
+    p.add_argument("--checkpoint", required=True,
+                   help="checkpoint path (PATH.safetensors and PATH.json; with or without the suffix)")
+    p.add_argument("--data", required=True, choices=sorted(DATASETS), metavar="NAME",
+                   help=f"data set: {', '.join(DATASETS)}")
+    p.add_argument("--root", default=None, help="data-set root folder (all but synthdrive)")
+    p.add_argument("--split-file", default=None, help="split file overriding the data set's default test split")
+    p.add_argument("--out", default=None, help="output folder (default: eval_<data>)")
+    p.add_argument("--limit", type=int, default=None, help="evaluate only the first K clips")
+    p.add_argument("--iterations", type=int, default=None, help="inference iterations (default: the model's)")
+    p.add_argument("--scaling", default=None, choices=SCALINGS,
+                   help="per-image scale alignment (default: median = DeepV2D's median of gt/pred)")
+    p.add_argument("--crop", default=None, choices=["none", *CROPS],
+                   help="evaluation crop (default: the data set's protocol)")
+    p.add_argument("--clamp-before-scaling", action="store_true",
+                   help="clamp, then scale (DeepV2D's script) instead of scale, then clamp (Monodepth2)")
+    p.add_argument("--samples", type=int, default=4, help="clips shown in the report (default: 4)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ... (default: cpu)")
+    p.add_argument("--no-report", action="store_true", help="write metrics.json only")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def checkpoint_stem(path: str) -> Path:
+    """``PATH`` without ``.safetensors`` / ``.json``; both files must exist.
+
+    Raises:
+        FileNotFoundError: naming the missing file.
+    """
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".safetensors", ".json") else p
+    weights, config = stem.with_name(stem.name + ".safetensors"), stem.with_name(stem.name + ".json")
+    if not weights.is_file():
+        raise FileNotFoundError(f"--checkpoint: {weights} not found (a checkpoint is PATH.safetensors + PATH.json)")
+    if not config.is_file():
+        raise FileNotFoundError(f"--checkpoint: {config} not found (the config beside {weights.name})")
+    return stem
+
+
+def _device(name: str):
+    import torch
+
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device: unknown device {name!r}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device: {name} requested but CUDA is not available")
+    return device
+
+
+def _dataset_info(name: str) -> dict:
+    """Facts about a data set's test split that belong next to its numbers (SynthDrive's seed and size)."""
+    if not name.startswith("synthdrive"):
+        return {}
+    try:
+        from ..data import synthdrive
+    except ImportError:
+        return {}
+    info = {}
+    for attr in dir(synthdrive):
+        value = getattr(synthdrive, attr)
+        if attr.isupper() and ("TEST" in attr or "SPLIT" in attr) and isinstance(value, (int, float, str, dict,
+                                                                                         tuple)):
+            info[attr.lower()] = value
+    return info
+
+
+def run(args) -> int:
+    from ..data.registry import DataRequest, build_dataset
+    from ..eval.protocols import protocol_for
+    from ..eval.report import main_table
+    from ..eval.runner import _check_out_dir, evaluate, model_description
+
+    for opt in ("limit", "iterations"):
+        value = getattr(args, opt)
+        if value is not None and value < 1:
+            raise ValueError(f"--{opt}: expected a positive integer, got {value}")
+    if args.samples < 0:
+        raise ValueError(f"--samples: expected 0 or more, got {args.samples}")
+    stem = checkpoint_stem(args.checkpoint)
+    out = args.out or f"eval_{args.data}"
+    _check_out_dir(out, args.overwrite)
+    device = _device(args.device)
+    protocol = protocol_for(args.data, scaling=args.scaling, crop=args.crop,
+                            clamp_before_scaling=True if args.clamp_before_scaling else None)
+
+    from ..models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(str(stem))
+    cfg = model.config
+    request = DataRequest(name=args.data, root=args.root, split="test", split_file=args.split_file,
+                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=args.limit)
+    dataset = build_dataset(request)
+    run_info = {"dataset": args.data, "root": args.root, "split": "test", "split_file": args.split_file}
+    info = _dataset_info(args.data)
+    if info:
+        run_info["dataset_info"] = info
+    results = evaluate(model, dataset, protocol, out, limit=args.limit, iterations=args.iterations, device=device,
+                       report=not args.no_report, samples=args.samples, progress=not args.no_progress,
+                       model_info=model_description(model, str(stem)), run_info=run_info,
+                       overwrite=args.overwrite)
+    print(main_table(results))
+    print(f"\nwrote {Path(out) / 'metrics.json'}" + ("" if args.no_report else f" and {Path(out) / 'report.html'}"),
+          file=sys.stderr)
+    return 0

@@ -1,0 +1,105 @@
+"""Camera-pose errors of a clip against ground truth, per non-key frame.
+
+For every frame j of a clip the motion from the keyframe is compared, ``G_j = g_j inv(g_0)``
+(world-to-camera poses, DESIGN.md section 2), as DeepV2D's ``compute_pose_errors`` does:
+
+- ``rot_deg``: the geodesic angle of ``R_gt^T R_pred`` in degrees;
+- ``trans_dir_deg``: the angle between the translation vectors (undefined, NaN, when either is
+  shorter than 1 mm: a camera that does not move has no direction);
+- ``trans_m``: the translation error in metres after **one least-squares scale per clip**,
+  ``s = sum_j <t_gt_j, t_pred_j> / sum_j |t_pred_j|^2``, ``|t_gt_j - s t_pred_j|``. A monocular
+  method knows its translation only up to scale; one factor per clip (DeepV2D fits one per frame
+  pair) also checks that the frames' translations agree with each other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .._checks import check_shape
+from ..geometry import rotation_angle, se3_inverse
+
+_MIN_TRANSLATION = 1e-3  # metres; below it a direction is meaningless
+
+
+def pose_errors(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-frame pose errors of the non-key frames.
+
+    Args:
+        pred_poses: ``[B, N, 4, 4]`` (or ``[N, 4, 4]``) predicted world-to-camera poses, keyframe first.
+        gt_poses: same shape, ground truth.
+
+    Returns:
+        ``{"rot_deg", "trans_dir_deg", "trans_m"}``, each ``[B, N - 1]`` float64, and ``"scale"``
+        ``[B]`` (the per-clip least-squares factor applied to the predicted translations).
+
+    Example:
+        >>> from deepv2cd.geometry import se3_exp
+        >>> gt = se3_exp(torch.tensor([[0.0] * 6, [0.0, 0.0, 1.0, 0.0, 0.1, 0.0]], dtype=torch.float64))
+        >>> pred = gt.clone(); pred[1, :3, 3] *= 0.5                    # right direction, half the scale
+        >>> e = pose_errors(pred, gt)
+        >>> round(float(e["trans_m"][0, 0]), 9), round(float(e["trans_dir_deg"][0, 0]), 6)
+        (0.0, 0.0)
+    """
+    if pred_poses.dim() == 3:
+        pred_poses, gt_poses = pred_poses[None], gt_poses[None]
+    check_shape("pred_poses", pred_poses, ["B", "N", 4, 4])
+    check_shape("gt_poses", gt_poses, list(pred_poses.shape))
+    if pred_poses.shape[1] < 2:
+        raise ValueError(f"pred_poses: expected at least 2 frames, got {pred_poses.shape[1]}")
+    pred = pred_poses.detach().to(torch.float64).cpu()
+    gt = gt_poses.detach().to(torch.float64).cpu()
+    rel_pred = pred[:, 1:] @ se3_inverse(pred[:, :1])
+    rel_gt = gt[:, 1:] @ se3_inverse(gt[:, :1])
+
+    rot = torch.rad2deg(rotation_angle(se3_inverse(rel_gt) @ rel_pred))
+
+    t_pred, t_gt = rel_pred[..., :3, 3], rel_gt[..., :3, 3]
+    cross = torch.linalg.cross(t_gt, t_pred).norm(dim=-1)
+    dot = (t_gt * t_pred).sum(-1)
+    direction = torch.rad2deg(torch.atan2(cross, dot))
+    # The predicted translation's scale is arbitrary, so only an exactly zero one has no direction.
+    moving = (t_gt.norm(dim=-1) >= _MIN_TRANSLATION) & (t_pred.norm(dim=-1) > 1e-12)
+    direction = torch.where(moving, direction, torch.full_like(direction, float("nan")))
+
+    denom = (t_pred**2).sum(dim=(-1, -2))
+    scale = torch.where(denom > 0, dot.sum(-1) / denom.clamp_min(1e-300), torch.zeros_like(denom))
+    trans = (t_gt - scale[:, None, None] * t_pred).norm(dim=-1)
+    return {"rot_deg": rot, "trans_dir_deg": direction, "trans_m": trans, "scale": scale}
+
+
+def pose_metrics(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict:
+    """Mean pose errors over every non-key frame of every clip (NaN directions are skipped).
+
+    Returns:
+        ``{"rot_deg", "trans_dir_deg", "trans_m", "frames"}``, and ``"per_frame"``: the same means
+        for each frame index ``1 .. N - 1`` separately.
+    """
+    e = pose_errors(pred_poses, gt_poses)
+    return summarize_pose_errors([e])
+
+
+def summarize_pose_errors(errors: list[dict[str, torch.Tensor]]) -> dict:
+    """Means of several :func:`pose_errors` results (clips of the same length, or a flat mean otherwise)."""
+    out: dict = {}
+    keys = ("rot_deg", "trans_dir_deg", "trans_m")
+    if not errors:
+        return {**{k: float("nan") for k in keys}, "frames": 0, "per_frame": {}}
+    for k in keys:
+        flat = torch.cat([e[k].reshape(-1) for e in errors])
+        out[k] = _nanmean(flat)
+    out["frames"] = int(sum(e["rot_deg"].numel() for e in errors))
+    lengths = {e["rot_deg"].shape[-1] for e in errors}
+    out["per_frame"] = {}
+    if len(lengths) == 1:
+        for k in keys:
+            stacked = torch.cat([e[k].reshape(-1, e[k].shape[-1]) for e in errors])
+            out["per_frame"][k] = [_nanmean(stacked[:, j]) for j in range(stacked.shape[1])]
+    return out
+
+
+def _nanmean(values: torch.Tensor) -> float:
+    finite = values[~torch.isnan(values)]
+    return float(finite.mean()) if finite.numel() else math.nan

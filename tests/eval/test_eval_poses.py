@@ -1,0 +1,67 @@
+"""Pose errors on known perturbations: rotation angle, translation direction, scale alignment."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from deepv2cd.eval import pose_errors, pose_metrics
+from deepv2cd.geometry import se3_exp, so3_exp
+
+
+def _trajectory(n=5):
+    """World-to-camera poses of a camera driving forward 1 m per frame with a small yaw."""
+    xi = torch.zeros(n, 6, dtype=torch.float64)
+    xi[:, 2] = -torch.arange(n, dtype=torch.float64)          # forward motion
+    xi[:, 4] = 0.02 * torch.arange(n, dtype=torch.float64)    # yaw
+    return se3_exp(xi)
+
+
+def test_perfect_prediction_up_to_scale_and_world_frame():
+    gt = _trajectory()
+    # The model returns poses relative to its keyframe (identity there), in another unit of length.
+    rel = gt @ torch.linalg.inv(gt[:1])
+    pred = rel.clone()
+    pred[:, :3, 3] *= 0.1
+    e = pose_errors(pred, gt)
+    assert e["rot_deg"].abs().max() < 1e-6
+    assert e["trans_dir_deg"].abs().max() < 1e-5
+    assert e["trans_m"].abs().max() < 1e-9
+    assert float(e["scale"][0]) == pytest.approx(10.0)
+
+
+def test_known_rotation_and_direction_errors():
+    gt = _trajectory(3)
+    rel = gt @ torch.linalg.inv(gt[:1])
+    pred = rel.clone()
+    # Frame 1: rotate by an extra 3 degrees about x; frame 2: turn its translation by 10 degrees.
+    extra = so3_exp(torch.tensor([math.radians(3.0), 0.0, 0.0], dtype=torch.float64))
+    pred[1, :3, :3] = extra @ rel[1, :3, :3]
+    turn = so3_exp(torch.tensor([0.0, math.radians(10.0), 0.0], dtype=torch.float64))
+    pred[2, :3, 3] = turn @ rel[2, :3, 3]
+    e = pose_errors(pred[None], gt[None])
+    assert float(e["rot_deg"][0, 0]) == pytest.approx(3.0, abs=1e-9)
+    assert float(e["rot_deg"][0, 1]) == pytest.approx(0.0, abs=1e-6)
+    assert float(e["trans_dir_deg"][0, 0]) == pytest.approx(0.0, abs=1e-6)
+    assert float(e["trans_dir_deg"][0, 1]) == pytest.approx(10.0, abs=1e-9)
+    # Scale-aligned translation error against a least-squares reference in numpy.
+    tg = np.stack([rel[j, :3, 3].numpy() for j in (1, 2)])
+    tp = np.stack([pred[j, :3, 3].numpy() for j in (1, 2)])
+    s = np.sum(tg * tp) / np.sum(tp * tp)
+    np.testing.assert_allclose(e["trans_m"][0].numpy(), np.linalg.norm(tg - s * tp, axis=1), rtol=1e-12)
+    m = pose_metrics(pred[None], gt[None])
+    assert m["frames"] == 2
+    assert m["rot_deg"] == pytest.approx(1.5, abs=1e-6)
+    assert m["per_frame"]["trans_dir_deg"][1] == pytest.approx(10.0, abs=1e-9)
+
+
+def test_static_camera_has_no_direction():
+    gt = torch.eye(4, dtype=torch.float64).repeat(1, 3, 1, 1)
+    pred = gt.clone()
+    pred[0, 1, 0, 3] = 0.5
+    e = pose_errors(pred, gt)
+    assert torch.isnan(e["trans_dir_deg"]).all()
+    assert math.isnan(pose_metrics(pred, gt)["trans_dir_deg"])
+    with pytest.raises(ValueError, match="gt_poses"):
+        pose_errors(pred, gt[:, :2])

@@ -125,7 +125,10 @@ def run(args) -> int:
     cfg = model.config
     request = DataRequest(name=args.data, root=args.root, split="test", split_file=args.split_file,
                           frames=cfg.frames, size=(cfg.height, cfg.width), limit=args.limit)
-    dataset = build_dataset(request)
+    try:
+        dataset = build_dataset(request)
+    except ImportError as exc:
+        raise ValueError(f"--data {args.data}: its loader cannot be imported ({exc})") from None
     run_info = {"dataset": args.data, "root": args.root, "split": "test", "split_file": args.split_file}
     info = _dataset_info(args.data)
     if info:

@@ -1,0 +1,103 @@
+"""``deepv2cd eval`` end to end on a saved, untrained cpu-preset model, and its bad-input errors."""
+
+import dataclasses
+import importlib
+import json
+
+import pytest
+
+from deepv2cd.cli import main
+
+
+def _needs(module: str, name: str):
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        pytest.skip(f"{module}.{name} is not available")
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """An untrained cpu-preset model, shrunk so that 8 clips evaluate in seconds."""
+    DeepV2cD = _needs("deepv2cd.models", "DeepV2cD")
+    ModelConfig = _needs("deepv2cd.models", "ModelConfig")
+    import torch
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(ModelConfig.preset("cpu"), height=64, width=128, frames=3, iterations=1)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    DeepV2cD(cfg).save(path)
+    return path
+
+
+def _one_line_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("deepv2cd eval: error: "), err
+    return err[0]
+
+
+def test_eval_synthdrive_writes_metrics_and_report(checkpoint, tmp_path, capsys):
+    _needs("deepv2cd.data.synthdrive", "SynthDrive")
+    from test_eval_runner import check_schema
+
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--limit", "8", "--out", str(out),
+                 "--samples", "2", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "protocol: synthdrive" in printed and "Abs Rel" in printed
+    results = json.loads((out / "metrics.json").read_text())
+    check_schema(results)
+    assert results["count"] + results["skipped"] == 8
+    assert results["protocol"]["iterations"] == 1 and results["protocol"]["size"] == [64, 128]
+    assert results["model"]["config"]["width"] == 128 and results["model"]["checkpoint"].endswith("tiny")
+    assert 0 < results["depth"]["abs_rel"] < 10 and 0 <= results["depth"]["a1"] <= 1
+    md = (out / "report.md").read_text()
+    assert "![sparsification](figures/sparsification.png)" in md
+    for kind in ("image", "depth", "gt", "error", "sigma", "entropy"):
+        assert (out / "figures" / f"sample01_{kind}.png").stat().st_size > 500
+        assert f"figures/sample00_{kind}.png" in md
+    assert (out / "report.html").read_text().count("data:image/png;base64,") >= 13
+
+
+def test_missing_checkpoint(tmp_path, capsys):
+    out = tmp_path / "eval"
+    line = _one_line_error(capsys, ["eval", "--checkpoint", str(tmp_path / "nothing"), "--data", "synthdrive",
+                                    "--out", str(out)])
+    assert "nothing.safetensors" in line
+    assert not out.exists()
+
+
+def test_root_that_is_not_the_data_set(checkpoint, tmp_path, capsys):
+    _needs("deepv2cd.data.kitti", "KITTIRaw")
+    root = tmp_path / "not_kitti"
+    root.mkdir()
+    (root / "readme.txt").write_text("holiday photos")
+    out = tmp_path / "eval"
+    line = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "kitti-eigen",
+                                    "--root", str(root), "--out", str(out), "--no-progress"])
+    assert str(root) in line or "not_kitti" in line or "split" in line
+    assert not out.exists()
+
+
+def test_empty_split(checkpoint, tmp_path, capsys, monkeypatch):
+    import torch
+
+    from deepv2cd.data import registry
+
+    monkeypatch.setitem(registry.DATASETS, "synthdrive", lambda req: torch.utils.data.TensorDataset(torch.zeros(0)))
+    out = tmp_path / "eval"
+    line = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive",
+                                    "--out", str(out), "--no-progress"])
+    assert "empty" in line
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_existing_output_is_refused(tmp_path, capsys, checkpoint):
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")
+    line = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive",
+                                    "--out", str(out)])
+    assert "not empty" in line
+    assert (out / "metrics.json").read_text() == "{}"

@@ -1,0 +1,209 @@
+"""``deepv2cd predict``: depth, uncertainty, point clouds and a trajectory for your own frames or video."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+NAME = "predict"
+HELP = "depth, uncertainty and poses for a folder of frames or a video"
+DESCRIPTION = """\
+Run a DeepV2cD checkpoint on a folder of frames (sorted by name) or a video file.
+
+A short input (a folder of at most 10 frames, or at most --frames frames) is one clip; a longer one
+is cut into windows of --frames frames, one per keyframe every --stride frames, with the keyframe in
+the middle of its window, and the windows are chained into one trajectory. Frames are resized to the
+model's input size and the intrinsics scaled with them.
+
+Intrinsics (fx fy cx cy, pixels of the original frames): --intrinsics, else intrinsics.txt in the
+folder (beside a video: <name>.intrinsics.txt or intrinsics.txt), else a guess fx = fy = 1.2 W with
+the principal point at the centre (a warning says so).
+
+Writes into --out, per keyframe: depth (16-bit PNG in millimetres and .npy in metres), sigma and
+entropy (.npy), colourised PNGs with colour bars, a coloured point cloud (.ply), the window's poses
+(KITTI and TUM); for the whole input: the trajectory (KITTI odometry and TUM, camera-to-world, first
+frame at the origin), summary.json and index.html. The folder appears only when everything is
+written."""
+EXAMPLE = """\
+examples:
+  deepv2cd predict --input ../shared/data/real/kitti_0 --out kitti_0_out
+  deepv2cd predict --input drive.mp4 --intrinsics 721.5,721.5,609.6,172.9 --frames 5 --stride 2 \\
+      --every 3 --keep 80 --out drive_out"""
+
+DEFAULT_CHECKPOINT = "weights/deepv2cd-cpu-synthdrive"
+# A folder this short is taken as one clip, as DeepV2D's demo clips (5 or 8 frames) are.
+SINGLE_CLIP_MAX = 10
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--input", required=True, help="folder of frames or a video file (mp4, mov, avi, mkv, webm)")
+    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
+                   help=f"checkpoint path, with or without .safetensors (default: {DEFAULT_CHECKPOINT})")
+    p.add_argument("--out", default="predict_out", help="output folder (default: predict_out)")
+    p.add_argument("--intrinsics", default=None,
+                   help="fx,fy,cx,cy in pixels of the input frames, or a file with the four numbers")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames per window (default: all of a short folder, else the model's clip length)")
+    p.add_argument("--stride", type=int, default=None, help="frames between keyframes (default: frames // 2)")
+    p.add_argument("--keyframe", type=int, default=None,
+                   help="predict only this keyframe (frame index; default: the first file of a folder, the "
+                        "middle frame of a short video, every --stride frames of a long one)")
+    p.add_argument("--iterations", type=int, default=None, help="coupled depth/motion iterations (default: model's)")
+    p.add_argument("--global", dest="global_mode", action="store_true",
+                   help="optimise all pairs of frames jointly (global pose mode)")
+    p.add_argument("--keep", type=float, default=100.0,
+                   help="keep the X%% most certain pixels in the point clouds (by sigma, else entropy)")
+    p.add_argument("--ascii-ply", action="store_true", help="write ASCII PLY files (default: binary)")
+    p.add_argument("--every", type=int, default=1, help="use every k-th input frame (default: 1)")
+    p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
+    p.add_argument("--batch-size", type=int, default=1, help="windows per model call (default: 1)")
+    p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (default: cuda when available)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _repo_root() -> Path:
+    return Path(__file__).resolve().parents[3]
+
+
+def resolve_checkpoint(path: str) -> Path:
+    """The checkpoint's path without suffix; ``.safetensors`` and ``.json`` must both exist.
+
+    A relative path is looked up in the current folder, then in the source checkout (so that the
+    shipped ``weights/`` are found from anywhere with an editable install).
+
+    Raises:
+        FileNotFoundError: naming the missing file.
+    """
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".safetensors", ".json") else p
+    candidates = [stem] if stem.is_absolute() else [stem, _repo_root() / stem]
+    for c in candidates:
+        if c.with_name(c.name + ".safetensors").is_file():
+            if not c.with_name(c.name + ".json").is_file():
+                raise FileNotFoundError(f"{c}.json: checkpoint config missing (beside {c}.safetensors)")
+            return c
+    raise FileNotFoundError(f"{stem}.safetensors: checkpoint not found (expected {stem}.safetensors and "
+                            f"{stem}.json)")
+
+
+def pick_device(name: str):
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device: unknown device {name!r}") from None
+
+
+def load_model(checkpoint: Path, device):
+    """``DeepV2cD.from_pretrained(checkpoint)`` in evaluation mode on ``device``."""
+    from ..models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(str(checkpoint))
+    return model.to(device).eval()
+
+
+def check_out(out: str, overwrite: bool) -> None:
+    """Fail before any work when ``out`` exists, is not empty and may not be replaced."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise FileExistsError(f"{p}: --out exists and is not a folder")
+    if p.is_dir() and any(p.iterdir()) and not overwrite:
+        raise FileExistsError(f"{p}: output folder exists and is not empty (choose another --out or --overwrite)")
+
+
+def load_input(args, size: tuple[int, int]):
+    """The :class:`ImageFolder` of ``--input`` and the warnings it raised (printed, and shown in the page)."""
+    from ..data.folder import ImageFolder
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        folder = ImageFolder(args.input, intrinsics=args.intrinsics, size=size, step=args.every,
+                             max_frames=args.max_frames)
+    notes = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    for n in notes:
+        print(f"warning: {n}", file=sys.stderr)
+    return folder, notes
+
+
+def model_summary(model, checkpoint: str, trained: bool) -> dict:
+    """The model's part of ``summary.json``: weights, whether trained, the config and the training record."""
+    cfg = model.config
+    record = getattr(model, "training_record", None)
+    keys = ("height", "width", "frames", "iterations", "uncertainty_head", "min_depth", "max_depth")
+    out = {"checkpoint": checkpoint, "trained": trained,
+           "config": {k: getattr(cfg, k) for k in keys if hasattr(cfg, k)}}
+    if isinstance(record, dict) and record:
+        out["record"] = {k: v for k, v in record.items() if isinstance(v, (int, float, str, bool))}
+    return out
+
+
+def run(args) -> int:
+    from ..io.page import write_index
+    from ..predict import plan_windows, predict_sequence
+    from ..utils.atomic import atomic_directory, atomic_write_text
+
+    for name in ("frames", "stride", "iterations", "every", "max_frames", "batch_size"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name.replace('_', '-')}: expected a positive integer, got {value}")
+    if args.frames is not None and args.frames < 2:
+        raise ValueError(f"--frames: a window needs at least 2 frames, got {args.frames}")
+    if not 0.0 <= args.keep <= 100.0:
+        raise ValueError(f"--keep: expected a percentage in [0, 100], got {args.keep}")
+    checkpoint = resolve_checkpoint(args.checkpoint)
+    check_out(args.out, args.overwrite)
+    device = pick_device(args.device)
+
+    model = load_model(checkpoint, device)
+    cfg = model.config
+    folder, notes = load_input(args, (cfg.height, cfg.width))
+    total = len(folder)
+    short_folder = not folder.is_video and total <= SINGLE_CLIP_MAX
+    frames = args.frames or (total if short_folder else int(cfg.frames))
+    keyframe = args.keyframe
+    if keyframe is not None:
+        if not -total <= keyframe < total:
+            raise ValueError(f"--keyframe: expected a frame index in [0, {total - 1}], got {keyframe}")
+        keyframe %= total
+    elif total <= frames:
+        keyframe = folder.keyframe
+    windows = plan_windows(total, frames, args.stride, keyframe)
+    timestamps = [i / folder.fps for i in range(total)] if folder.fps else [float(i) for i in range(total)]
+    mode = "global" if args.global_mode else "keyframe"
+
+    print(f"predict: {folder}", file=sys.stderr)
+    print(f"predict: {len(windows)} keyframe(s), windows of {len(windows[0].indices)} frames, on {device}",
+          file=sys.stderr)
+    with atomic_directory(args.out, overwrite=args.overwrite) as tmp:
+        result = predict_sequence(model, folder, folder.intrinsics, tmp, windows, folder.names, timestamps,
+                                  iterations=args.iterations, mode=mode, keep=args.keep,
+                                  binary_ply=not args.ascii_ply, batch_size=args.batch_size,
+                                  progress=not args.no_progress)
+        summary = {
+            "title": f"deepv2cd predict: {Path(args.input).name}",
+            "warnings": notes,
+            "input": {"source": str(folder.path), "kind": "video" if folder.is_video else "folder",
+                      "frames": total, "size": list(folder.size), "original_size": list(folder.original_size),
+                      "intrinsics": [round(v, 4) for v in folder.intrinsics.tolist()],
+                      "intrinsics_source": folder.intrinsics_source, "fps": folder.fps,
+                      "names": list(folder.names), "every": args.every},
+            "model": model_summary(model, str(checkpoint), True),
+            "options": {"frames": frames, "stride": args.stride, "keyframe": keyframe,
+                        "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": mode,
+                        "keep": args.keep},
+            **result,
+        }
+        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=1))
+        write_index(tmp, summary)
+    out = Path(args.out)
+    print(f"open {out / 'index.html'}")
+    print(f"  depth, sigma, entropy, point clouds: {out}/kf_*/ ({len(windows)} keyframe(s))")
+    print(f"  trajectory: {out / 'trajectory_kitti.txt'} (KITTI), {out / 'trajectory_tum.txt'} (TUM)")
+    return 0

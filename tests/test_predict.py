@@ -1,0 +1,390 @@
+"""The sliding-window runner, trajectory chaining, consistency checks and ``deepv2cd predict``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+import deepv2cd.commands.predict as predict_cmd
+from deepv2cd.cli import main
+from deepv2cd.geometry import se3_exp, se3_inverse
+from deepv2cd.io import read_depth_png, read_ply, read_poses_kitti, read_poses_tum
+from deepv2cd.predict import (
+    Window,
+    camera_motion,
+    chain_trajectory,
+    photometric_error,
+    plan_windows,
+    predict_sequence,
+    run_windows,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = ROOT.parent / "shared" / "data" / "real"
+SHIPPED = ROOT / "weights" / "deepv2cd-cpu-synthdrive"
+HAVE_SHIPPED = SHIPPED.with_name(SHIPPED.name + ".safetensors").is_file()
+
+
+def _synthdrive():
+    try:
+        from deepv2cd.data.synthdrive import SynthDrive
+    except ImportError:
+        return None
+    return SynthDrive
+
+
+SynthDrive = _synthdrive()
+
+
+def trajectory(n: int, seed: int = 0) -> torch.Tensor:
+    """World-to-camera poses of a camera driving forward (about 1 m a frame) with some yaw and jitter."""
+    g = torch.Generator().manual_seed(seed)
+    poses = [torch.eye(4, dtype=torch.float64)]
+    for _ in range(n - 1):
+        step = torch.tensor([0.05, 0.01, -1.0, 0.005, 0.03, 0.002], dtype=torch.float64)
+        step = step + 0.02 * torch.randn(6, generator=g, dtype=torch.float64)
+        poses.append(se3_exp(step) @ poses[-1])
+    return torch.stack(poses)
+
+
+class FakeModel:
+    """Follows ``DeepV2cD.predict``'s contract. A frame's index is read from its top-left red value
+    (index * 10); the poses returned are those of ``truth`` relative to the keyframe."""
+
+    def __init__(self, height=24, width=40, frames=5, truth=None, sigma=True, fail=False):
+        self.config = SimpleNamespace(height=height, width=width, frames=frames, iterations=2,
+                                      uncertainty_head=sigma, min_depth=1.0, max_depth=80.0)
+        self.truth, self.sigma, self.fail, self.calls = truth, sigma, fail, []
+
+    def to(self, device):
+        return self
+
+    def eval(self):
+        return self
+
+    def predict(self, images, intrinsics, iterations=None, keyframe=0, mode="keyframe"):
+        if self.fail:
+            raise ValueError("model failed on purpose")
+        images = torch.as_tensor(images).float()
+        images = images[None] if images.dim() == 4 else images
+        B, n, _, H, W = images.shape
+        self.calls.append((B, n, keyframe, mode, iterations))
+        ids = (images[:, :, 0, 0, 0] / 10).round().long()
+        rows = torch.linspace(0, 1, H, dtype=torch.float32)[:, None].expand(H, W)
+        depth = (3.0 + 20.0 * (1 - rows)[None] + ids[:, keyframe, None, None]).clone()
+        poses = torch.eye(4).repeat(B, n, 1, 1)
+        if self.truth is not None:
+            for b in range(B):
+                key = self.truth[ids[b, keyframe]]
+                for i in range(n):
+                    poses[b, i] = (self.truth[ids[b, i]] @ se3_inverse(key)).float()
+        return SimpleNamespace(depth=depth, sigma=0.1 * depth if self.sigma else None,
+                               entropy=torch.log1p(depth), confidence=None, poses=poses)
+
+
+def write_frames(folder: Path, n: int, size=(24, 40), intrinsics="30 30 19.5 11.5") -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        img = rng.integers(0, 256, (*size, 3)).astype(np.uint8)
+        img[0, 0, 0] = 10 * i
+        Image.fromarray(img).save(folder / f"{i:03d}.png")
+    if intrinsics:
+        (folder / "intrinsics.txt").write_text(intrinsics)
+    return folder
+
+
+@pytest.fixture
+def fake_checkpoint(tmp_path, monkeypatch):
+    """A checkpoint path that exists, and ``load_model`` answering with the given fake."""
+    ckpt = tmp_path / "ckpt"
+    ckpt.with_name("ckpt.safetensors").write_bytes(b"")
+    ckpt.with_name("ckpt.json").write_text("{}")
+
+    def use(model):
+        monkeypatch.setattr(predict_cmd, "load_model", lambda path, device: model)
+        return str(ckpt)
+
+    return use
+
+
+# --- windows and chaining ---------------------------------------------------------------------------
+
+
+def test_plan_windows():
+    assert plan_windows(4, frames=5) == [Window((0, 1, 2, 3), 0)]
+    assert plan_windows(4, frames=5, keyframe=2) == [Window((0, 1, 2, 3), 2)]
+    w = plan_windows(11, frames=5, stride=2)
+    assert [x.keyframe for x in w] == [0, 2, 4, 6, 8, 10]
+    assert all(len(x.indices) == 5 and x.keyframe in x.indices for x in w)
+    assert w[2].indices == (2, 3, 4, 5, 6) and w[2].position == 2  # centred inside the sequence
+    assert w[0].indices == (0, 1, 2, 3, 4) and w[-1].indices == (6, 7, 8, 9, 10)  # shifted at the ends
+    assert plan_windows(11, frames=5, keyframe=9) == [Window((6, 7, 8, 9, 10), 9)]
+    with pytest.raises(ValueError, match="stride: 4 is too large"):
+        plan_windows(20, frames=5, stride=4)
+    with pytest.raises(ValueError, match="frames"):
+        plan_windows(5, frames=1)
+
+
+def test_chain_trajectory_recovers_the_true_path():
+    G = trajectory(13)
+    windows = plan_windows(13, frames=5, stride=2) + []
+    rel = [(w, torch.stack([G[i] @ se3_inverse(G[w.keyframe]) for i in w.indices])) for w in windows]
+    frames, poses = chain_trajectory(rel)
+    assert frames == list(range(13))
+    expected = G @ torch.linalg.inv(G[0])  # first frame at the origin
+    assert torch.allclose(poses, expected, atol=1e-9)
+    # windows of 4 frames, stride 2: the next keyframe is only reached through its own window
+    w4 = plan_windows(13, frames=4, stride=2)
+    assert any(b.keyframe not in a.indices for a, b in zip(w4, w4[1:]))
+    rel4 = [(w, torch.stack([G[i] @ se3_inverse(G[w.keyframe]) for i in w.indices])) for w in w4]
+    assert torch.allclose(chain_trajectory(rel4)[1], expected, atol=1e-9)
+
+
+def test_run_windows_batches_alike_windows_and_matches_single_calls():
+    G = trajectory(9)
+    frames = torch.rand(9, 3, 8, 12) * 255
+    frames[:, 0, 0, 0] = torch.arange(9) * 10.0
+    K = torch.tensor([10.0, 10.0, 5.5, 3.5])
+    windows = plan_windows(9, frames=5, stride=2)
+    single, batched = FakeModel(truth=G), FakeModel(truth=G)
+    a = list(run_windows(single, frames, K, windows))
+    b = list(run_windows(batched, frames, K, windows, batch_size=4, mode="global", iterations=3))
+    assert len(single.calls) == 5 and len(batched.calls) < 5 and batched.calls[0][3:] == ("global", 3)
+    for x, y in zip(a, b):
+        assert x.window == y.window and torch.equal(x.depth, y.depth) and torch.allclose(x.poses, y.poses)
+        assert torch.equal(x.image, frames[x.window.keyframe])
+
+
+def test_photometric_error_is_zero_for_the_true_geometry():
+    # A fronto-parallel textured plane at Z = 8 m; the neighbour's camera is 0.4 m to the right, so
+    # its image is the keyframe's shifted by fx * 0.4 / 8 = 2 pixels.
+    H, W, Z, b, fx = 16, 48, 8.0, 0.4, 40.0
+    u = torch.arange(W, dtype=torch.float32)
+    texture = lambda x: 128 + 100 * torch.sin(x / 3.0)  # noqa: E731
+    key = texture(u).expand(3, H, W)
+    neighbour = texture(u + fx * b / Z).expand(3, H, W)
+    images = torch.stack([key, neighbour])
+    poses = torch.eye(4).repeat(2, 1, 1)
+    poses[1, 0, 3] = -b  # world-to-camera of a camera centred at x = +b
+    K = torch.tensor([fx, fx, (W - 1) / 2, (H - 1) / 2])
+    err = photometric_error(images, torch.full((H, W), Z), poses, K, keyframe=0)
+    assert err["predicted"] < 1e-3 < 10.0 < err["identity"]
+    assert err["constant_depth"] < 1e-3 and 0.9 < err["valid_fraction"] < 1.0
+    wrong = photometric_error(images, torch.full((H, W), Z / 2), poses, K, keyframe=0)
+    assert wrong["predicted"] > 10.0
+
+
+def test_camera_motion_reads_forward_motion_as_axial():
+    poses = torch.eye(4).repeat(3, 1, 1)
+    poses[0, 2, 3] = 1.5  # a camera 1.5 m behind the keyframe
+    poses[2, :3, :] = se3_exp(torch.tensor([0.0, 0.0, -1.0, 0.0, 0.1, 0.0]))[:3, :]
+    m = camera_motion(poses, keyframe=1)
+    assert [x["frame"] for x in m] == [0, 2]
+    assert m[0]["axial"] == pytest.approx(1.0) and m[0]["distance"] == pytest.approx(1.5)
+    assert m[1]["rotation_deg"] == pytest.approx(np.rad2deg(0.1), rel=1e-4) and m[1]["axial"] > 0.99
+
+
+# --- the command ------------------------------------------------------------------------------------
+
+
+def test_predict_writes_every_output(tmp_path, fake_checkpoint, capsys):
+    inp = write_frames(tmp_path / "clip", 5)
+    model = FakeModel(truth=trajectory(5))
+    out = tmp_path / "out"
+    rc = main(["predict", "--checkpoint", fake_checkpoint(model), "--input", str(inp), "--out", str(out),
+               "--keep", "80", "--no-progress"])
+    assert rc == 0
+    assert capsys.readouterr().out.splitlines()[0] == f"open {out / 'index.html'}"
+    kf = out / "kf_000000"
+    for name in ("image.png", "depth.png", "depth.npy", "depth_color.png", "sigma.npy", "sigma_color.png",
+                 "entropy.npy", "entropy_color.png", "points.ply", "poses_kitti.txt", "poses_tum.txt"):
+        assert (kf / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    depth = np.load(kf / "depth.npy")
+    assert np.abs(read_depth_png(kf / "depth.png") - depth).max() <= 5e-4 + 1e-6
+    kept = summary["keyframes"][0]["stats"]["points"]
+    assert read_ply(kf / "points.ply")["x"].size == round(0.8 * depth.size) == kept
+    assert model.calls[0][:3] == (1, 5, 0)  # one clip of all five frames, the first file as keyframe
+    page = (out / "index.html").read_text()
+    assert "kf_000000/points.ply" in page and "trajectory_kitti.txt" in page
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_long_input_slides_windows_and_chains_one_trajectory(tmp_path, fake_checkpoint):
+    G = trajectory(12, seed=3)
+    inp = write_frames(tmp_path / "seq", 12)
+    model = FakeModel(truth=G)
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", fake_checkpoint(model), "--input", str(inp), "--out", str(out),
+                 "--frames", "5", "--stride", "2", "--batch-size", "3", "--no-progress"]) == 0
+    assert sorted(p.name for p in out.glob("kf_*")) == [f"kf_{k:06d}" for k in range(0, 12, 2)]
+    poses = read_poses_kitti(out / "trajectory_kitti.txt")
+    assert torch.allclose(poses, G @ torch.linalg.inv(G[0]), atol=1e-5)
+    stamps, tum = read_poses_tum(out / "trajectory_tum.txt")
+    assert np.allclose(stamps, np.arange(12)) and torch.allclose(tum, poses, atol=1e-6)
+    # every keyframe's own file: its window's poses, keyframe = identity
+    window = json.loads((out / "summary.json").read_text())["keyframes"][3]
+    local = read_poses_kitti(out / window["dir"] / "poses_kitti.txt")
+    expected = torch.stack([G[i] @ se3_inverse(G[window["frame"]]) for i in window["window"]])
+    assert torch.allclose(local, expected, atol=1e-5)
+
+
+def test_bad_input_gives_one_line_and_leaves_nothing(tmp_path, fake_checkpoint, capsys):
+    ckpt = fake_checkpoint(FakeModel())
+    (tmp_path / "empty").mkdir()
+    single = write_frames(tmp_path / "single", 1)
+    mixed = write_frames(tmp_path / "mixed", 3)
+    Image.fromarray(np.zeros((10, 40, 3), np.uint8)).save(mixed / "009.png")
+    broken = write_frames(tmp_path / "broken", 3)
+    (broken / "001.png").write_bytes(b"garbage")
+    badk = write_frames(tmp_path / "badk", 3, intrinsics="1 2 three 4")
+    good = write_frames(tmp_path / "good", 3)
+    video = tmp_path / "empty.mp4"
+    video.write_bytes(b"")
+    cases = [
+        (["--input", str(tmp_path / "empty")], "no image files"),
+        (["--input", str(single)], "only one frame"),
+        (["--input", str(mixed)], "009.png: frame size"),
+        (["--input", str(broken)], "001.png: unreadable image"),
+        (["--input", str(video)], "empty.mp4"),
+        (["--input", str(badk)], "intrinsics.txt: malformed intrinsics"),
+        (["--input", str(good), "--intrinsics", "1,2"], "intrinsics: malformed intrinsics"),
+        (["--input", str(good), "--intrinsics", str(tmp_path / "cam.txt")], "cam.txt: no such intrinsics file"),
+        (["--input", str(broken), "--checkpoint", str(tmp_path / "missing")], "missing.safetensors"),
+        (["--input", str(badk), "--keep", "101"], "--keep"),
+    ]
+    out = tmp_path / "out"
+    for extra, message in cases:
+        args = ["predict", "--checkpoint", ckpt, "--out", str(out), "--no-progress"] + extra
+        assert main(args) == 2, extra
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0] and err[0].startswith("deepv2cd predict: error:"), (extra, err)
+        assert not out.exists()
+    # a failure in the middle of the work leaves no folder behind either
+    fails = fake_checkpoint(FakeModel(fail=True))
+    assert main(["predict", "--checkpoint", fails, "--input", str(write_frames(tmp_path / "ok", 3)), "--out",
+                 str(out), "--no-progress"]) == 2
+    assert "model failed on purpose" in capsys.readouterr().err
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+    # an existing folder is kept unless --overwrite
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["predict", "--checkpoint", ckpt, "--input", str(tmp_path / "ok"), "--out", str(out)]) == 2
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+# --- a real (untrained) model ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    from deepv2cd.models import DeepV2cD, ModelConfig
+
+    torch.manual_seed(0)
+    config = dataclasses.replace(ModelConfig.preset("cpu"), height=32, width=96, iterations=1)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    DeepV2cD(config).save(path, record={"steps": 0})
+    return path
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason=f"real demo clips not found at {REAL}")
+@pytest.mark.parametrize("clip", ["kitti_0", "kitti_1", "nyu_0", "scannet_0"])
+def test_predict_runs_on_the_real_clips(tmp_path, tiny_checkpoint, clip, capsys):
+    out = tmp_path / clip
+    assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(REAL / clip), "--out", str(out),
+                 "--no-progress", "--device", "cpu"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    n = len(list((REAL / clip).glob("*.png")))
+    assert summary["input"]["frames"] == n and len(summary["keyframes"]) == 1
+    assert summary["input"]["intrinsics_source"].endswith("intrinsics.txt")
+    depth = np.load(out / "kf_000000" / "depth.npy")
+    assert depth.shape == (32, 96) and np.isfinite(depth).all() and (depth > 0).all()
+    assert read_poses_kitti(out / "trajectory_kitti.txt").shape == (n, 4, 4)
+
+
+def test_predict_on_a_video_with_a_real_model(tmp_path, tiny_checkpoint, capsys):
+    import imageio.v3 as iio
+
+    frames = np.stack([np.roll(np.tile(np.linspace(0, 255, 64, dtype=np.uint8)[None, :, None], (48, 1, 3)),
+                               2 * i, axis=1) for i in range(8)])
+    video = tmp_path / "drive.mp4"
+    try:
+        iio.imwrite(video, frames, plugin="FFMPEG", fps=5)
+    except Exception as exc:
+        pytest.skip(f"cannot write a test video with imageio-ffmpeg: {exc}")
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(video), "--out", str(out),
+                 "--frames", "4", "--stride", "2", "--no-progress", "--device", "cpu"]) == 0
+    assert "warning:" in capsys.readouterr().err  # the guessed intrinsics are announced
+    summary = json.loads((out / "summary.json").read_text())
+    assert [k["frame"] for k in summary["keyframes"]] == [0, 2, 4, 6]
+    assert summary["input"]["intrinsics_source"] == "guess" and summary["warnings"]
+    stamps, poses = read_poses_tum(out / "trajectory_tum.txt")
+    assert np.allclose(stamps, np.arange(8) / 5.0) and poses.shape == (8, 4, 4)
+    assert torch.allclose(poses[0], torch.eye(4, dtype=torch.float64), atol=1e-9)
+
+
+def _shipped_prediction(clip: str):
+    from deepv2cd.data import ImageFolder
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(SHIPPED)
+    folder = ImageFolder(REAL / clip, size=(model.config.height, model.config.width))
+    images = folder.images()
+    pred = model.predict(images, folder.intrinsics, keyframe=0)
+    return folder, images, pred
+
+
+@pytest.mark.skipif(not HAVE_SHIPPED, reason=f"shipped checkpoint {SHIPPED}.safetensors not trained yet")
+@pytest.mark.skipif(not REAL.is_dir(), reason=f"real demo clips not found at {REAL}")
+@pytest.mark.parametrize("clip", ["kitti_0", "kitti_1", "nyu_0", "scannet_0"])
+def test_shipped_model_is_photometrically_consistent_on_real_clips(clip):
+    folder, images, pred = _shipped_prediction(clip)
+    err = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
+    assert err["predicted"] < err["identity"], err
+
+
+@pytest.mark.skipif(not HAVE_SHIPPED, reason=f"shipped checkpoint {SHIPPED}.safetensors not trained yet")
+@pytest.mark.skipif(not REAL.is_dir(), reason=f"real demo clips not found at {REAL}")
+@pytest.mark.parametrize("clip", ["kitti_0", "kitti_1"])
+def test_shipped_model_drives_along_the_optical_axis_on_kitti(clip):
+    _, _, pred = _shipped_prediction(clip)
+    motion = camera_motion(pred.poses[0], keyframe=0)
+    assert all(m["axial"] > 0.7 for m in motion), motion
+    assert all(m["rotation_deg"] < 10.0 for m in motion), motion
+
+
+@pytest.mark.skipif(SynthDrive is None, reason="deepv2cd.data.synthdrive.SynthDrive is not available")
+def test_synthdrive_pose_file_and_point_cloud(tmp_path, tiny_checkpoint):
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(tiny_checkpoint)
+    clip = SynthDrive(num_clips=1, frames=4, size=(32, 96), seed=1, gt="dense")[0]
+    n = clip.images.shape[0]
+    run = predict_sequence(model, clip.images, clip.intrinsics, tmp_path, [Window(tuple(range(n)), 0)],
+                           [f"f{i}" for i in range(n)], list(range(n)), keep=70.0, keep_results=True)
+    result = run["results"][0]
+    kf = tmp_path / run["keyframes"][0]["dir"]
+    # the KITTI file reads back as the predicted poses (keyframe-relative and the chained trajectory)
+    assert torch.allclose(read_poses_kitti(kf / "poses_kitti.txt"), result.poses, atol=1e-6)
+    assert torch.allclose(read_poses_kitti(tmp_path / "trajectory_kitti.txt"), result.poses, atol=1e-6)
+    # the cloud: one vertex per kept pixel (70 % lowest sigma) at pi_inv((u, v), Z), computed here by hand
+    depth, sigma = result.depth.numpy(), result.sigma.numpy()
+    count = round(0.7 * depth.size)
+    kept = np.zeros(depth.size, bool)
+    kept[np.argsort(sigma.ravel(), kind="stable")[:count]] = True
+    v, u = np.nonzero(kept.reshape(depth.shape))
+    fx, fy, cx, cy = clip.intrinsics.tolist()
+    Z = depth[v, u]
+    expected = np.stack([(u - cx) * Z / fx, (v - cy) * Z / fy, Z], 1)
+    ply = read_ply(kf / "points.ply")
+    assert ply["x"].size == count
+    assert np.allclose(np.stack([ply["x"], ply["y"], ply["z"]], 1), expected, rtol=1e-5, atol=1e-5)

@@ -66,7 +66,9 @@ def _clip(i, native=False):
         nat = F.interpolate(depth[None, None].double(), size=(2 * H, 2 * W), mode="bilinear", align_corners=False)[0, 0]
         full = torch.full((3 * H, 2 * W), 7.0, dtype=torch.float64)  # outside the box: must not count
         full[H:] = nat
-        meta.update(eval_depth=full, eval_box=(H, 0, 2 * H, 2 * W))
+        dyn_native = torch.zeros(3 * H, 2 * W, dtype=torch.bool)
+        dyn_native[:, : W // 2] = True  # the left quarter, also above the box (not evaluated there)
+        meta.update(eval_depth=full, eval_box=(H, 0, 2 * H, 2 * W), eval_dynamic=dyn_native)
     return Clip(images=images, intrinsics=torch.tensor([20.0, 20.0, 8.0, 6.0]), poses=poses, depth=depth,
                 dynamic=dynamic, meta=meta)
 
@@ -161,7 +163,7 @@ def test_native_ground_truth_uses_the_box_only(tmp_path):
     clips = [_clip(i, native=True) for i in range(2)]
     model = FakeModel(sigma=False)
     results = evaluate(model, ListData(clips), protocol_for("kitti-eigen", crop="none"), None, progress=False)
-    check_schema(results, sigma=False, regions=False)
+    check_schema(results, sigma=False, regions=True)
     assert results["filtered_by"] == "entropy"
     # Reference: the prediction resized into the box, ground truth of the box only.
     rows = []
@@ -170,6 +172,10 @@ def test_native_ground_truth_uses_the_box_only(tmp_path):
         up = F.interpolate(p[None, None], size=(2 * H, 2 * W), mode="bilinear", align_corners=False)[0, 0]
         rows.append(depth_metrics(up, c.meta["eval_depth"][H:])["abs_rel"])
     assert results["depth"]["abs_rel"] == pytest.approx(np.mean(rows), rel=1e-9)
+    # Regions come from the native mask, inside the box only.
+    assert results["regions"]["dynamic"]["pixels"] == 2 * (2 * H) * (W // 2)
+    assert results["regions"]["all"]["pixels"] == 2 * (2 * H) * (2 * W)
+    assert results["regions"]["static"]["abs_rel"] < 0.01 < 0.25 < results["regions"]["dynamic"]["abs_rel"]
     # A fractional box (as a loader computes it exactly) lands on the same pixels when it is whole.
     v = torch.rand(3, 5, dtype=torch.float64)
     a = resize_into_box(v, (2.0, 1.0, 6.0, 10.0), (9, 12))

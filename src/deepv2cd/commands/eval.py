@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -83,21 +84,35 @@ def _device(name: str):
     return device
 
 
-def _dataset_info(name: str) -> dict:
-    """Facts about a data set's test split that belong next to its numbers (SynthDrive's seed and size)."""
-    if not name.startswith("synthdrive"):
-        return {}
-    try:
-        from ..data import synthdrive
-    except ImportError:
-        return {}
-    info = {}
-    for attr in dir(synthdrive):
-        value = getattr(synthdrive, attr)
-        if attr.isupper() and ("TEST" in attr or "SPLIT" in attr) and isinstance(value, (int, float, str, dict,
-                                                                                         tuple)):
-            info[attr.lower()] = value
+def _dataset_info(name: str, dataset) -> dict:
+    """Facts about a test split that belong next to its numbers: its size, and for SynthDrive the
+    seed and clip count of the fixed split (read from the data set and its module)."""
+    info: dict = {"split_size": len(dataset)}
+    simple = (int, float, str, bool, tuple)
+    for attr in ("seed", "num_clips", "gt", "frames", "size", "root", "split"):
+        value = getattr(dataset, attr, None)
+        if isinstance(value, simple):
+            info[attr] = list(value) if isinstance(value, tuple) else value
+    if name.startswith("synthdrive"):
+        try:
+            from ..data import synthdrive
+        except ImportError:
+            return info
+        holders = [synthdrive, getattr(synthdrive, "SynthDrive", None)]
+        for holder in holders:
+            for attr in dir(holder) if holder is not None else ():
+                value = getattr(holder, attr, None)
+                if attr.isupper() and ("TEST" in attr or "SPLIT" in attr) and _jsonable(value):
+                    info[attr.lower()] = value
     return info
+
+
+def _jsonable(value) -> bool:
+    try:
+        json.dumps(value)
+        return True
+    except (TypeError, ValueError):
+        return False
 
 
 def run(args) -> int:
@@ -123,16 +138,16 @@ def run(args) -> int:
 
     model = DeepV2cD.from_pretrained(str(stem))
     cfg = model.config
+    # The whole split is requested (loaders index lazily) so that its size can be reported; the
+    # runner stops after --limit clips.
     request = DataRequest(name=args.data, root=args.root, split="test", split_file=args.split_file,
-                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=args.limit)
+                          frames=cfg.frames, size=(cfg.height, cfg.width))
     try:
         dataset = build_dataset(request)
     except ImportError as exc:
         raise ValueError(f"--data {args.data}: its loader cannot be imported ({exc})") from None
     run_info = {"dataset": args.data, "root": args.root, "split": "test", "split_file": args.split_file}
-    info = _dataset_info(args.data)
-    if info:
-        run_info["dataset_info"] = info
+    run_info["dataset_info"] = _dataset_info(args.data, dataset)
     results = evaluate(model, dataset, protocol, out, limit=args.limit, iterations=args.iterations, device=device,
                        report=not args.no_report, samples=args.samples, progress=not args.no_progress,
                        model_info=model_description(model, str(stem)), run_info=run_info,

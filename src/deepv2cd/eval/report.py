@@ -304,8 +304,10 @@ def write_report(folder: str | os.PathLike, results: dict, samples: Sequence = (
             md += [f"- {line}" for line in payload] + [""]
             body.append("<ul>" + "".join(f"<li>{html.escape(line)}</li>" for line in payload) + "</ul>")
         elif kind == "table":
-            md += [markdown_table(*payload), ""]
+            # The protocol goes with every table, so that a copied table keeps its conditions.
+            md += [markdown_table(*payload), "", f"*{protocol_summary(results)}*", ""]
             body.append(html_table(*payload))
+            body.append(f"<p><i>{html.escape(protocol_summary(results))}</i></p>")
         else:
             for caption, rel in payload:
                 md += [f"![{caption}]({rel})", ""]

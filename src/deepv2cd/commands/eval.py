@@ -102,7 +102,7 @@ def _dataset_info(name: str, dataset) -> dict:
         for holder in holders:
             for attr in dir(holder) if holder is not None else ():
                 value = getattr(holder, attr, None)
-                if attr.isupper() and ("TEST" in attr or "SPLIT" in attr) and _jsonable(value):
+                if attr.isupper() and attr.startswith("TEST") and _jsonable(value):
                     info[attr.lower()] = value
     return info
 

@@ -333,6 +333,11 @@ class LossWeights:
 # --- totals over a model's outputs ----------------------------------------------------------------
 
 
+def _scalar(value) -> float:
+    """A loss value as a Python float for logging (no gradient)."""
+    return float(value.detach()) if isinstance(value, torch.Tensor) else float(value)
+
+
 def fill_depth(depth: torch.Tensor, iterations: int = 64, far: float | None = None) -> torch.Tensor:
     """Fill the holes (zeros) of a sparse depth map from their nearest valid neighbours.
 
@@ -390,7 +395,7 @@ def depth_supervised_loss(
     else:
         smooth = sum(w * smoothness(d, no_gt) for w, d in zip(seq, depths))
     total = weights.l1 * l1 + weights.smooth * smooth
-    parts = {"depth_l1": float(l1), "smooth": float(smooth)}
+    parts = {"depth_l1": _scalar(l1), "smooth": _scalar(smooth)}
     if focal and outputs[0].sigma is not None:
         terms = []
         for out in outputs:
@@ -399,7 +404,7 @@ def depth_supervised_loss(
                                               delta=weights.focal_delta, form=weights.focal_form))
         focal_value = sum(w * t for w, t in zip(sequence_weights(len(terms), weights.gamma), terms))
         total = total + weights.focal * focal_value
-        parts["focal"] = float(focal_value)
+        parts["focal"] = _scalar(focal_value)
     return total, parts
 
 
@@ -431,7 +436,7 @@ def motion_supervised_loss(
     conf = (sum(confidence_regularizer(lg) for lg in logit_terms) / len(logit_terms)
             if logit_terms else depth_low.new_zeros(()))
     total = weights.flow * flow + weights.residual * resid + weights.confidence * conf
-    return total, {"flow": float(flow), "residual": float(resid), "confidence": float(conf)}
+    return total, {"flow": _scalar(flow), "residual": _scalar(resid), "confidence": _scalar(conf)}
 
 
 def semi_supervised_loss(
@@ -480,5 +485,5 @@ def semi_supervised_loss(
            if pose_sets and poses_gt is not None else key.new_zeros(()))
     total = (weights.photo_depth * photo_d + weights.smooth * smooth + weights.photo_motion * photo_m
              + weights.se3 * se3)
-    return total, {"photo_depth": float(photo_d), "smooth": float(smooth), "photo_motion": float(photo_m),
-                   "se3": float(se3)}
+    return total, {"photo_depth": _scalar(photo_d), "smooth": _scalar(smooth), "photo_motion": _scalar(photo_m),
+                   "se3": _scalar(se3)}

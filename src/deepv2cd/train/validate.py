@@ -14,7 +14,7 @@ def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
     The protocol is the SynthDrive one of :mod:`deepv2cd.eval` (per-image median scaling, depth
     capped to the model's range); it is the same code that ``deepv2cd eval`` runs.
     """
-    from ..eval import depth_metrics, sparsification
+    from ..eval import align_prediction, depth_metrics, evaluation_mask, sparsification
 
     was_training = model.training
     model.eval()
@@ -31,12 +31,11 @@ def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
     pred = torch.cat(preds)
     gt = torch.cat(gts)
     cfg = model.config
-    metrics, scales = depth_metrics(pred, gt, scaling="median", min_depth=cfg.min_depth, max_depth=cfg.max_depth,
-                                    return_scales=True)
+    metrics = depth_metrics(pred, gt, scaling="median", min_depth=cfg.min_depth, max_depth=cfg.max_depth)
     out = {k: float(v) for k, v in metrics.items()}
-    scaled = pred * torch.as_tensor(scales, dtype=pred.dtype).view(-1, 1, 1)
-    mask = (gt > cfg.min_depth) & (gt < cfg.max_depth)
-    out["ause_entropy"] = float(sparsification(scaled, gt, torch.cat(entropies), mask=mask)["abs_rel"]["ause"])
+    valid = evaluation_mask(gt, None, cfg.min_depth, cfg.max_depth)
+    aligned, _ = align_prediction(pred, gt, valid, "median", cfg.min_depth, cfg.max_depth)
+    out["ause_entropy"] = float(sparsification(aligned, gt, torch.cat(entropies), mask=valid)["abs_rel"]["ause"])
     if sigmas[0] is not None:
-        out["ause_sigma"] = float(sparsification(scaled, gt, torch.cat(sigmas), mask=mask)["abs_rel"]["ause"])
+        out["ause_sigma"] = float(sparsification(aligned, gt, torch.cat(sigmas), mask=valid)["abs_rel"]["ause"])
     return out

@@ -1,0 +1,124 @@
+"""The training loop: stages learn, runs resume exactly, bad steps never reach the weights."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from deepv2cd.train import Trainer, load_config
+from deepv2cd.train import trainer as trainer_module
+
+MOTION = {"name": "motion", "kind": "motion", "data": "synthdrive", "train_clips": 2, "steps": 12, "batch_size": 1}
+JOINT = {"name": "joint", "kind": "joint", "data": "synthdrive", "train_clips": 2, "steps": 12, "batch_size": 1,
+         "gt_pose_fraction": 0.5}
+
+
+def _losses(monkeypatch, name):
+    seen = []
+    original = getattr(trainer_module, name)
+
+    def spy(*args, **kwargs):
+        result = original(*args, **kwargs)
+        seen.append(float(result.loss))
+        return result
+
+    monkeypatch.setattr(trainer_module, name, spy)
+    return seen
+
+
+@pytest.mark.parametrize("stage,step_fn", [(MOTION, "motion_step"), (JOINT, "joint_step")])
+def test_each_stage_reduces_its_loss_on_a_fixed_set(tmp_path, make_config, monkeypatch, stage, step_fn):
+    stage = {**stage, "steps": 16, "lr_depth": 1e-3, "lr_motion": 1e-3}
+    cfg = load_config(make_config([stage], augment={"color": False, "flip": False}, optimizer="adam"))
+    seen = _losses(monkeypatch, step_fn)
+    model_path = Trainer(cfg, tmp_path / "run", show_progress=False).run()
+    assert model_path is not None and Path(f"{model_path}.safetensors").is_file()
+    first, last = sum(seen[:4]) / 4, sum(seen[-4:]) / 4
+    assert last < 0.9 * first, (first, last)
+
+
+def _weights(path):
+    return load_file(f"{path}.safetensors")
+
+
+def test_killed_run_resumes_to_the_same_weights(tmp_path, make_config):
+    config = make_config([{**MOTION, "steps": 4}, {**JOINT, "steps": 6}])
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "deepv2cd", "train", "--config", config, "--no-progress"]
+    subprocess.run(cmd + ["--out", str(tmp_path / "full")], check=True, env=env, capture_output=True)
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(cmd + ["--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    latest = out / "checkpoints" / "latest"
+    deadline = time.time() + 240
+    # kill once a checkpoint of the second stage exists, mid-way through the run
+    while time.time() < deadline:
+        if latest.is_file() and latest.read_text().strip() >= "state-00000006":
+            break
+        if proc.poll() is not None:
+            pytest.fail("the run ended before it could be killed")
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "model.safetensors").exists()
+    subprocess.run(cmd + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True)
+
+    a, b = _weights(tmp_path / "full" / "model"), _weights(out / "model")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_nan_loss_is_skipped_and_weights_unchanged(tmp_path, make_config, monkeypatch):
+    cfg = load_config(make_config([{**MOTION, "steps": 1}], augment={"color": False, "flip": False}))
+    original = trainer_module.motion_step
+
+    def poisoned(*args, **kwargs):
+        result = original(*args, **kwargs)
+        result.loss = result.loss * float("nan")
+        return result
+
+    monkeypatch.setattr(trainer_module, "motion_step", poisoned)
+    trainer = Trainer(cfg, tmp_path / "run", show_progress=False)
+    before = {k: v.clone() for k, v in trainer.model.state_dict().items()}
+    with pytest.warns(UserWarning, match="non-finite"):
+        trainer.run()
+    after = trainer.model.state_dict()
+    assert trainer.skipped_steps == 1
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+def test_bad_inputs(tmp_path, make_config):
+    with pytest.raises(ValueError, match="stages.0.stepz: unknown setting"):
+        load_config(make_config([MOTION]), ["stages.0.stepz=3"])
+    with pytest.raises(ValueError, match="bogus: unknown setting"):
+        load_config(make_config([MOTION]), ["bogus=1"])
+    with pytest.raises(FileNotFoundError, match="config file not found"):
+        load_config(tmp_path / "missing.yaml")
+    cfg = load_config(make_config([{**MOTION, "data": "vkitti2", "root": str(tmp_path / "nowhere")}]))
+    with pytest.raises((ValueError, FileNotFoundError), match="nowhere"):
+        Trainer(cfg, tmp_path / "run_missing_root", show_progress=False).run()
+
+    # an --out folder holding another run is never overwritten
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "run.json").write_text('{"config": {}}')
+    (other / "precious.txt").write_text("keep")
+    with pytest.raises(ValueError, match="holds another run"):
+        Trainer(load_config(make_config([MOTION])), other, show_progress=False)
+    assert (other / "precious.txt").read_text() == "keep"
+
+
+def test_cli_reports_bad_config_in_one_line(tmp_path, make_config):
+    config = make_config([MOTION])
+    out = subprocess.run([sys.executable, "-m", "deepv2cd", "train", "--config", config, "--set", "stages.0.kind=dance",
+                          "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of ('motion', 'joint'), "
+                                  "got 'dance'")

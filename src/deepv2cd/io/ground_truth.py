@@ -1,6 +1,7 @@
 """A prediction compared with its ground truth (the demo's clip): error map, metrics, sparsification.
 
-Writes into ``<out>/ground_truth/``: ``depth_gt_color.png`` (same colour range as the prediction),
+Writes into ``<out>/ground_truth/``: ``depth_gt_color.png`` and ``depth_scaled_color.png`` (the
+median-scaled prediction in the same colours),
 ``error_abs_rel.png`` (``|s Z - Z*| / Z*`` after per-image median scaling ``s``),
 ``sparsification.png`` (curves of sigma, entropy, the oracle and random) and ``depth_gt.npy``.
 """
@@ -88,10 +89,13 @@ def compare_with_ground_truth(out_dir: str | os.PathLike, result, clip) -> tuple
     aligned, _ = align_prediction(pred, gt, valid, "median", MIN_DEPTH, MAX_DEPTH)
 
     v = valid[0].numpy()
-    depth_np = result.depth.numpy()
-    lo, hi = viz.value_range(depth_np, np.isfinite(depth_np) & (depth_np > 0))
-    viz.save_colormap_png(folder / "depth_gt_color.png", gt[0], "depth [m]", cmap="magma_r", vmin=lo, vmax=hi,
-                          valid=gt[0].numpy() > 0, title="ground-truth depth (colour range of the prediction)")
+    gt_np, gt_valid = gt[0].numpy(), gt[0].numpy() > 0
+    lo, hi = viz.value_range(gt_np, gt_valid)
+    viz.save_colormap_png(folder / "depth_gt_color.png", gt_np, "depth [m]", cmap="magma_r", vmin=lo, vmax=hi,
+                          valid=gt_valid, title="ground-truth depth; blank: no ground truth")
+    viz.save_colormap_png(folder / "depth_scaled_color.png", aligned[0].numpy(), "depth [m]", cmap="magma_r",
+                          vmin=lo, vmax=hi, title=f"predicted depth x {float(scale[0]):.3f} (median scaling), "
+                          "colours as the ground truth")
     err = ((aligned - gt).abs() / gt.clamp_min(MIN_DEPTH))[0].numpy()
     viz.save_colormap_png(folder / "error_abs_rel.png", err, "abs rel error |sZ - Z*| / Z*", cmap="inferno",
                           vmin=0.0, vmax=max(float(np.percentile(err[v], 95)) if v.any() else 1.0, 0.05), valid=v,
@@ -132,9 +136,10 @@ def compare_with_ground_truth(out_dir: str | os.PathLike, result, clip) -> tuple
                             for m in _NAMES], ["uncertainty: metric", "AUSE (lower is better)",
                                                "AURG (higher is better)"]))
     images = [("ground_truth/depth_gt_color.png", "ground-truth depth"),
+              ("ground_truth/depth_scaled_color.png", "prediction, median-scaled"),
               ("ground_truth/error_abs_rel.png", "abs rel error (median-scaled)")]
     if curves:
-        images.append(("ground_truth/sparsification.png", "sparsification curves"))
+        images.append(("ground_truth/sparsification.png", "sparsification curves", 1100))
     note = html.escape("SynthDrive renders the clip with exact depth and poses, so every number here is "
                        "against the true scene.")
     return Section("Ground-truth comparison", f"<p class='note'>{note}</p>" + "".join(parts), images), metrics

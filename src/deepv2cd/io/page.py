@@ -25,11 +25,11 @@ h1{font-size:1.5em;margin-bottom:4px} h2{font-size:1.2em;margin-top:28px;border-
 h3{font-size:1.05em;margin:18px 0 6px} .note{color:#555;font-size:.9em}
 .warn{background:#fff3cd;border:1px solid #e0c36a;padding:8px 12px;margin:8px 0;border-radius:4px}
 .grid{display:flex;flex-wrap:wrap;gap:12px;align-items:flex-start}
-figure{margin:0;max-width:100%} figure img{max-width:100%;border:1px solid #ccc}
+figure{margin:0;max-width:100%} figure img{width:100%;border:1px solid #ccc}
 figcaption{font-size:.8em;color:#555;text-align:center}
 table{border-collapse:collapse;font-size:.85em;margin:6px 0}
 td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}
-th{background:#f3f3f3} td:first-child,th:first-child{text-align:left}
+th{background:#f3f3f3} td:first-child,th:first-child{text-align:left} table.kv td{text-align:left}
 .files a{margin-right:10px;font-size:.85em} code{background:#f4f4f4;padding:1px 3px}
 """
 
@@ -41,17 +41,18 @@ class Section:
     Attributes:
         title: heading.
         html: trusted HTML shown under the heading (build it with :func:`table` and :func:`html.escape`).
-        images: ``(path relative to the output folder, caption)`` shown after ``html``.
-        width: display width of the images in pixels.
+        images: ``(path relative to the output folder, caption)`` or ``(path, caption, width)``
+            shown after ``html``.
+        width: display width of the images in pixels (unless an image gives its own).
     """
 
     title: str
     html: str = ""
-    images: list[tuple[str, str]] = field(default_factory=list)
+    images: list[tuple] = field(default_factory=list)
     width: int = 520
 
 
-def table(rows: Sequence[Sequence[object]], header: Sequence[str]) -> str:
+def table(rows: Sequence[Sequence[object]], header: Sequence[str], cls: str | None = None) -> str:
     """An HTML table (cells escaped; floats with 4 significant digits).
 
     Example:
@@ -65,7 +66,8 @@ def table(rows: Sequence[Sequence[object]], header: Sequence[str]) -> str:
 
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(cell(v))}</td>" for v in r) + "</tr>" for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+    attr = f' class="{html.escape(cls)}"' if cls else ""
+    return f"<table{attr}><tr>{head}</tr>{body}</table>"
 
 
 class _Images:
@@ -131,7 +133,7 @@ def write_index(out_dir: str | os.PathLike, summary: dict, sections: Sequence[Se
     root = Path(out_dir)
     pngs = [kf["files"][k] for kf in summary.get("keyframes", []) for k in kf["files"]
             if k.endswith(("color", "image"))]
-    pngs += [rel for s in sections for rel, _ in s.images]
+    pngs += [img[0] for s in sections for img in s.images]
     if summary.get("trajectory"):
         pngs.append(summary["trajectory"]["plot"])
     total = sum((root / p).stat().st_size for p in pngs if (root / p).is_file())
@@ -150,13 +152,14 @@ def write_index(out_dir: str | os.PathLike, summary: dict, sections: Sequence[Se
         ["stride", opts.get("stride")], ["iterations", opts.get("iterations")], ["pose mode", opts.get("mode")],
         ["keyframes", len(summary.get("keyframes", []))],
     ]
-    parts.append(table([[k, "" if v is None else str(v)] for k, v in rows], ["setting", "value"]))
+    parts.append(table([[k, "" if v is None else str(v)] for k, v in rows], ["setting", "value"], cls="kv"))
     if not images.embed:
         parts.append('<p class="note">Images are linked, not embedded (too many for one page): keep this file '
                      'in its folder.</p>')
     for s in sections:
         parts.append(f"<h2>{html.escape(s.title)}</h2>{s.html}<div class='grid'>"
-                     + "".join(images.tag(rel, cap, s.width) for rel, cap in s.images) + "</div>")
+                     + "".join(images.tag(img[0], img[1], img[2] if len(img) > 2 else s.width)
+                               for img in s.images) + "</div>")
     traj = summary.get("trajectory")
     if traj:
         parts.append("<h2>Trajectory</h2><div class='grid'>" + images.tag(traj["plot"], "camera path", 420)

@@ -2,5 +2,6 @@
 
 from .clip import Clip, collate
 from .folder import ImageFolder as ImageFolder  # re-exported
+from .synthdrive import SynthDrive as SynthDrive  # re-exported
 
 __all__ = ["Clip", "collate"]

@@ -1,7 +1,10 @@
 """Data: the ``Clip`` type, the SynthDrive procedural data set and the real data-set loaders."""
 
+from .cityscapes import Cityscapes as Cityscapes  # re-exported
 from .clip import Clip, collate
 from .folder import ImageFolder as ImageFolder  # re-exported
+from .kitti import KITTIRaw as KITTIRaw  # re-exported
+from .kitti2015 import KITTI2015 as KITTI2015  # re-exported
 from .synthdrive import SynthDrive as SynthDrive  # re-exported
 
 __all__ = ["Clip", "collate"]

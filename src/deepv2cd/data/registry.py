@@ -57,13 +57,13 @@ def _kitti_eigen(req: DataRequest, gt: str) -> Dataset:
 def _kitti2015(req: DataRequest) -> Dataset:
     from .kitti2015 import KITTI2015
 
-    return KITTI2015(_need_root(req), frames=req.frames, size=req.size)
+    return KITTI2015(_need_root(req), split=req.split, frames=req.frames, size=req.size)
 
 
 def _cityscapes(req: DataRequest) -> Dataset:
     from .cityscapes import Cityscapes
 
-    return Cityscapes(_need_root(req), split_file=req.split_file, frames=req.frames, size=req.size)
+    return Cityscapes(_need_root(req), split=req.split, split_file=req.split_file, frames=req.frames, size=req.size)
 
 
 def _need_root(req: DataRequest) -> str:

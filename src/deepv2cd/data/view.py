@@ -1,0 +1,117 @@
+"""The model's view of a native image: resize, crop, resize, with intrinsics and the evaluation box.
+
+Every real data set reaches the model's input size through the same three steps, each optional:
+
+1. resize the native ``h0 x w0`` image to ``resize`` (KITTI: 300 x 1088, as DeepV2D does),
+2. crop the box ``crop = (top, left, height, width)`` of that image (KITTI: the top 108 rows off;
+   Cityscapes: the bottom 25% off, Manydepth's protocol),
+3. resize the crop to the model's ``size`` when it differs.
+
+Colour images go through bilinear resampling, sparse maps through nearest neighbour, intrinsics
+through :func:`~deepv2cd.geometry.resize_intrinsics` and :func:`~deepv2cd.geometry.crop_intrinsics`.
+:meth:`ModelView.eval_box` is the box of the native image that the model's image covers, which the
+evaluation uses to bring a prediction back to native resolution, where the ground truth stays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..geometry import crop_intrinsics, resize_intrinsics
+from .raster import resize_bilinear, resize_nearest
+
+
+@dataclass(frozen=True)
+class ModelView:
+    """Native image -> model input.
+
+    Attributes:
+        native: ``(h0, w0)`` of the native image.
+        size: ``(H, W)`` of the model input.
+        resize: size after step 1 (``None``: keep the native size).
+        crop: ``(top, left, height, width)`` in pixels of the step-1 image (``None``: no crop).
+
+    Example:
+        >>> view = ModelView.kitti((375, 1242))
+        >>> view.eval_box()
+        (135.0, 0.0, 240.0, 1242.0)
+    """
+
+    native: tuple[int, int]
+    size: tuple[int, int]
+    resize: tuple[int, int] | None = None
+    crop: tuple[int, int, int, int] | None = None
+
+    # DeepV2D's KITTI preprocessing: resize to 1088 x 300, then drop the top 108 rows (sky).
+    KITTI_RESIZE = (300, 1088)
+    KITTI_CROP_TOP = 108
+
+    def __post_init__(self) -> None:
+        for name in ("native", "size"):
+            value = getattr(self, name)
+            if len(value) != 2 or min(value) <= 0:
+                raise ValueError(f"{name}: expected a positive (height, width), got {value}")
+        h1, w1 = self.stage1
+        top, left, h, w = self.box
+        if top < 0 or left < 0 or h <= 0 or w <= 0 or top + h > h1 or left + w > w1:
+            raise ValueError(f"crop: the box {self.box} does not fit in the {h1} x {w1} image")
+
+    @classmethod
+    def kitti(cls, native: tuple[int, int], size: tuple[int, int] = (192, 1088)) -> ModelView:
+        """DeepV2D's KITTI view: resize to 300 x 1088, crop the top 108 rows (192 x 1088), then ``size``."""
+        h1, w1 = cls.KITTI_RESIZE
+        top = cls.KITTI_CROP_TOP
+        return cls(tuple(native), tuple(size), resize=(h1, w1), crop=(top, 0, h1 - top, w1))
+
+    @property
+    def stage1(self) -> tuple[int, int]:
+        """Size after step 1."""
+        return tuple(self.resize) if self.resize is not None else tuple(self.native)
+
+    @property
+    def box(self) -> tuple[int, int, int, int]:
+        """The crop box of step 2 in the step-1 image (the whole image when there is no crop)."""
+        if self.crop is None:
+            return (0, 0, *self.stage1)
+        return tuple(self.crop)
+
+    def image(self, image: torch.Tensor) -> torch.Tensor:
+        """``[..., C, h0, w0]`` colour image(s) -> ``[..., C, H, W]`` (bilinear)."""
+        if tuple(image.shape[-2:]) != tuple(self.native):
+            raise ValueError(f"image: expected native size {self.native}, got {tuple(image.shape[-2:])}")
+        lead = image.shape[:-3]
+        x = image.reshape(-1, *image.shape[-3:])
+        x = resize_bilinear(x, self.stage1)
+        top, left, h, w = self.box
+        x = x[..., top:top + h, left:left + w]
+        x = resize_bilinear(x, self.size)
+        return x.reshape(*lead, *x.shape[-3:])
+
+    def nearest(self, values: torch.Tensor) -> torch.Tensor:
+        """``[h0, w0]`` sparse map or mask -> ``[H, W]`` by nearest neighbour (0 stays "no value")."""
+        if tuple(values.shape) != tuple(self.native):
+            raise ValueError(f"map: expected native size {self.native}, got {tuple(values.shape)}")
+        x = resize_nearest(values, self.stage1)
+        top, left, h, w = self.box
+        return resize_nearest(x[top:top + h, left:left + w], self.size)
+
+    def intrinsics(self, intrinsics: torch.Tensor) -> torch.Tensor:
+        """``[..., 4]`` native ``[fx, fy, cx, cy]`` -> intrinsics of the model image."""
+        K = resize_intrinsics(intrinsics, self.native, self.stage1)
+        top, left, h, w = self.box
+        K = crop_intrinsics(K, top, left)
+        return resize_intrinsics(K, (h, w), self.size)
+
+    def eval_box(self) -> tuple[float, float, float, float]:
+        """``(top, left, height, width)``: the part of the native image the model's image covers.
+
+        In native pixels, edge coordinates (0 is the image's outer edge), exact floats: a prediction
+        resized to ``height x width`` and placed at ``(top, left)`` lines up with the native ground truth.
+        """
+        h0, w0 = self.native
+        h1, w1 = self.stage1
+        top, left, h, w = self.box
+        sy, sx = h0 / h1, w0 / w1
+        return (top * sy, left * sx, h * sy, w * sx)

@@ -59,13 +59,15 @@ def test_demo_without_weights_runs_untrained_and_says_so(tmp_path, clip_source, 
     assert "UNTRAINED" in captured.err and "missing.safetensors" in captured.err
     page = (out / "index.html").read_text()
     assert "UNTRAINED" in page and "Ground-truth comparison" in page and "AUSE" in page
+    summary = json.loads((out / "summary.json").read_text())
+    kf = summary["keyframes"][0]["dir"]
     for rel in ("ground_truth/error_abs_rel.png", "ground_truth/sparsification.png", "ground_truth/depth_gt_color.png",
-                "kf_000000/depth.png", "kf_000000/points.ply", "kf_000000/sigma_color.png", "trajectory_kitti.txt"):
+                f"{kf}/depth.png", f"{kf}/points.ply", f"{kf}/sigma_color.png", "trajectory_kitti.txt"):
         assert (out / rel).is_file(), rel
 
     # the metrics file agrees with an independent computation from the written maps
     metrics = json.loads((out / "metrics.json").read_text())
-    pred = np.load(out / "kf_000000" / "depth.npy").astype(np.float64)
+    pred = np.load(out / kf / "depth.npy").astype(np.float64)
     gt = np.load(out / "ground_truth" / "depth_gt.npy").astype(np.float64)
     valid = (gt > 1e-3) & (gt < 80)
     scale = np.median(gt[valid] / pred[valid])
@@ -75,7 +77,6 @@ def test_demo_without_weights_runs_untrained_and_says_so(tmp_path, clip_source, 
     assert metrics["depth"]["median"]["abs_rel"] == pytest.approx(abs_rel, rel=1e-5)
     assert set(metrics["sparsification"]) == {"sigma", "entropy"}
     assert len(metrics["poses"]["per_frame"]) == 4
-    summary = json.loads((out / "summary.json").read_text())
     assert summary["kind"] == "demo" and summary["model"]["trained"] is False
 
 
@@ -109,5 +110,47 @@ def test_demo_with_a_checkpoint(tmp_path, clip_source, capsys):
     assert "warning" not in capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["model"]["trained"] is True and summary["input"]["frames"] == 3
-    assert np.load(out / "kf_000000" / "depth.npy").shape == (32, 96)
+    assert np.load(out / summary["keyframes"][0]["dir"] / "depth.npy").shape == (32, 96)
     assert "UNTRAINED" not in (out / "index.html").read_text()
+
+
+class OracleModel:
+    """Answers with the clip's own ground truth: a demo run on it must report (near) zero errors."""
+
+    def __init__(self, clip: Clip, config):
+        self.clip, self.config = clip, config
+
+    def predict(self, images, intrinsics, iterations=None, keyframe=0, mode="keyframe"):
+        from deepv2cd.geometry import se3_inverse
+
+        images = torch.as_tensor(images)[0]
+        # which clip frame each input frame is, by content
+        ids = [int(torch.stack([(self.clip.images[j] - im).abs().sum() for j in range(len(self.clip.images))]).argmin())
+               for im in images]
+        g = self.clip.poses.double()
+        poses = torch.stack([g[j] @ se3_inverse(g[ids[keyframe]]) for j in ids]).float()[None]
+        depth = self.clip.depth_dense.clamp_min(1.0)[None]  # sky (0) gets some depth: it is not evaluated
+        return type("P", (), {"depth": depth, "sigma": 0.1 * depth, "entropy": torch.log(depth),
+                              "confidence": None, "poses": poses})()
+
+
+def test_demo_on_the_ground_truth_reports_no_error(tmp_path, clip_source, monkeypatch):
+    from deepv2cd.models import ModelConfig
+
+    config = dataclasses.replace(ModelConfig.preset("cpu"), height=32, width=96)
+    clip = demo_cmd.make_clip(config, 5, 0)
+    assert clip.images.shape[-2:] == (32, 96)
+    monkeypatch.setattr(demo_cmd, "make_clip", lambda cfg, frames, seed: clip)
+    monkeypatch.setattr(demo_cmd, "build_model", lambda ckpt, device: (OracleModel(clip, config), True, "oracle", []))
+    out = tmp_path / "demo_out"
+    assert main(["demo", "--out", str(out), "--no-progress", "--device", "cpu"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["depth"]["median"]["abs_rel"] < 1e-6 and metrics["depth"]["scale"] == pytest.approx(1.0)
+    for frame in metrics["poses"]["per_frame"]:
+        assert frame["rot_deg"] < 1e-3 and frame["trans_m"] < 1e-4
+    # the trajectory file is in time order, first frame at the origin, and matches the true path
+    from deepv2cd.io import read_poses_kitti
+
+    order = clip.meta.get("frame_ids", list(range(5))) if isinstance(clip.meta, dict) else list(range(5))
+    g = clip.poses.double()[torch.argsort(torch.tensor(order))]
+    assert torch.allclose(read_poses_kitti(out / "trajectory_kitti.txt"), g @ torch.linalg.inv(g[0]), atol=1e-4)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -104,16 +105,26 @@ def run(args) -> int:
     frames = args.frames or int(cfg.frames)
     clip = make_clip(cfg, frames, args.seed)
     n = clip.images.shape[0]
-    names = [f"frame_{i}" for i in range(n)]
+    # A Clip holds the keyframe first; predict the frames in time order, as a user's video would be.
+    meta = clip.meta if isinstance(clip.meta, dict) else {}
+    order = [int(i) for i in meta.get("frame_ids", range(n))]
+    if sorted(order) != list(range(n)):
+        order = list(range(n))
+    in_time = sorted(range(n), key=lambda i: order[i])
+    keyframe = order[0]
+    names = [f"frame_{t}" for t in range(n)]
     print(f"demo: SynthDrive clip (seed {args.seed}, {n} frames, {cfg.height} x {cfg.width}) on {device}",
           file=sys.stderr)
 
     with atomic_directory(out, overwrite=replace) as tmp:
         (tmp / MARKER).write_text("deepv2cd demo output; 'deepv2cd demo' may replace this folder\n")
-        result = predict_sequence(model, clip.images, clip.intrinsics, tmp, [Window(tuple(range(n)), 0)], names,
-                                  [float(i) for i in range(n)], iterations=args.iterations, keep=args.keep,
-                                  progress=not args.no_progress, keep_results=True)
+        result = predict_sequence(model, clip.images[in_time], clip.intrinsics, tmp,
+                                  [Window(tuple(range(n)), keyframe)], names, [float(t) for t in range(n)],
+                                  iterations=args.iterations, keep=args.keep, progress=not args.no_progress,
+                                  keep_results=True)
         prediction = result.pop("results")[0]
+        # back to the clip's order (keyframe first) for the comparison with its ground-truth poses
+        prediction = dataclasses.replace(prediction, poses=prediction.poses[order])
         section, metrics = compare_with_ground_truth(tmp, prediction, clip)
         seconds = time.perf_counter() - start
         summary = {
@@ -126,7 +137,7 @@ def run(args) -> int:
                       "intrinsics": [round(v, 4) for v in clip.intrinsics.tolist()], "intrinsics_source": "renderer",
                       "names": names},
             "model": model_summary(model, weights, trained),
-            "options": {"frames": n, "stride": None, "keyframe": 0,
+            "options": {"frames": n, "stride": None, "keyframe": keyframe,
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": "keyframe",
                         "keep": args.keep},
             "metrics": metrics,

@@ -96,10 +96,13 @@ def test_bad_input(fixture, tmp_path):
 
 
 def test_deepv2cd_eval_on_kitti2015_reports_dynamic_and_static(fixture, tmp_path, capsys):
-    models = pytest.importorskip("deepv2cd.models")
+    try:
+        from deepv2cd.models import DeepV2cD, ModelConfig
+    except ImportError:
+        pytest.skip("the model (deepv2cd.models.DeepV2cD) is not available")
     torch.manual_seed(0)
-    config = dataclasses.replace(models.ModelConfig.preset("cpu"), height=64, width=256, frames=3, iterations=1)
-    models.DeepV2cD(config).save(tmp_path / "tiny")
+    config = dataclasses.replace(ModelConfig.preset("cpu"), height=64, width=256, frames=3, iterations=1)
+    DeepV2cD(config).save(tmp_path / "tiny")  # untrained: this checks the pipeline, not the numbers
     out = tmp_path / "eval"
     assert main(["eval", "--checkpoint", str(tmp_path / "tiny"), "--data", "kitti2015", "--root", str(fixture.root),
                  "--out", str(out), "--no-report", "--no-progress"]) == 0

@@ -346,10 +346,13 @@ def test_annotated_maps_as_unpacked_from_data_depth_annotated(kitti, tmp_path):
 
 
 def test_deepv2cd_eval_runs_end_to_end_on_the_fixture(kitti, tmp_path, capsys):
-    models = pytest.importorskip("deepv2cd.models")
+    try:
+        from deepv2cd.models import DeepV2cD, ModelConfig
+    except ImportError:
+        pytest.skip("the model (deepv2cd.models.DeepV2cD) is not available")
     torch.manual_seed(0)
-    config = dataclasses.replace(models.ModelConfig.preset("cpu"), height=64, width=256, frames=3, iterations=1)
-    models.DeepV2cD(config).save(tmp_path / "tiny")
+    config = dataclasses.replace(ModelConfig.preset("cpu"), height=64, width=256, frames=3, iterations=1)
+    DeepV2cD(config).save(tmp_path / "tiny")  # untrained: this checks the pipeline, not the numbers
     out = tmp_path / "eval"
     assert main(["eval", "--checkpoint", str(tmp_path / "tiny"), "--data", "kitti-eigen", "--root", str(kitti.root),
                  "--out", str(out), "--samples", "1", "--no-progress"]) == 0

@@ -1,0 +1,312 @@
+"""DeepV2cD: coupled inference of poses, keyframe depth and uncertainty (DESIGN.md section 4.4).
+
+    Z^0 = constant (``init_depth``),  g^0 = pose initialisation network
+    repeat ``iterations`` times:
+        g^k = motion(I, Z^(k-1), g^(k-1))      (3 Flow-SE3 updates)
+        Z^k, sigma^k, P^k = depth(I, g^k)
+
+With ``uncertainty_head=False`` the model is DeepV2D. Public inputs and :class:`Prediction` are in
+metres; the networks and :class:`ModelOutput` work in the internal unit ``metres * depth_scale``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .._checks import check_intrinsics, check_shape
+from ..geometry import resize_intrinsics
+from .checkpoint import check_state, load_checkpoint, save_checkpoint
+from .config import ModelConfig
+from .depth import DepthNetwork
+from .inputs import as_clip_images, as_intrinsics
+from .motion import FlowOverride, MotionNetwork
+from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
+
+
+class DeepV2cD(nn.Module):
+    """The full model: a motion network and a depth network with the uncertainty head.
+
+    Args:
+        config: the :class:`ModelConfig` (default: the paper preset).
+
+    Example:
+        >>> model = DeepV2cD(ModelConfig.preset("cpu"))
+        >>> images = torch.rand(3, 3, 64, 192) * 255           # N = 3 frames, keyframe first
+        >>> pred = model.predict(images, [100.0, 100.0, 95.5, 31.5], iterations=1)
+        >>> pred.depth.shape, pred.poses.shape
+        (torch.Size([1, 64, 192]), torch.Size([1, 3, 4, 4]))
+    """
+
+    def __init__(self, config: ModelConfig | None = None) -> None:
+        super().__init__()
+        if config is None:
+            config = ModelConfig.preset("paper")
+        if not isinstance(config, ModelConfig):
+            raise ValueError(f"config: expected a ModelConfig, got {type(config).__name__}")
+        self.config = config
+        self.motion = MotionNetwork(config)
+        self.depth = DepthNetwork(config)
+        self.training_record: dict[str, Any] = {}
+
+    # --- units -------------------------------------------------------------------------------------
+    def _depth_in(self, depth_m: torch.Tensor) -> torch.Tensor:
+        return depth_m * self.config.depth_scale
+
+    def _poses_in(self, poses_m: torch.Tensor) -> torch.Tensor:
+        return scale_translation(poses_m, self.config.depth_scale)
+
+    def _check_clip(self, images: torch.Tensor, intrinsics: torch.Tensor) -> None:
+        check_shape("images", images, ["B", "N", 3, "H", "W"])
+        B, N, _, H, W = images.shape
+        if N < 2:
+            raise ValueError(f"images: a clip needs at least 2 frames, got {N}")
+        m = self.config.size_multiple
+        if H % m or W % m:
+            raise ValueError(
+                f"images: the networks need sizes that are multiples of {m}, got {H} x {W} "
+                f"(predict(..., resize=True) resizes to {self.config.height} x {self.config.width})"
+            )
+        check_intrinsics("intrinsics", intrinsics)
+        check_shape("intrinsics", intrinsics, [B, 4])
+
+    # --- training entry points --------------------------------------------------------------------
+    def forward(
+        self,
+        images: torch.Tensor,
+        intrinsics: torch.Tensor,
+        iterations: int = 1,
+        mode: str = "keyframe",
+        depth_init: torch.Tensor | None = None,
+        poses_init: torch.Tensor | None = None,
+        depth_poses: torch.Tensor | None = None,
+        pose_perturbation: torch.Tensor | None = None,
+    ) -> ModelOutput:
+        """Coupled motion/depth inference returning every intermediate output (for training).
+
+        Args:
+            images: ``[B, N, 3, H, W]`` float in [0, 255], keyframe first; H and W multiples of
+                ``config.size_multiple``.
+            intrinsics: ``[B, 4]`` for the images' size.
+            iterations: motion/depth alternations (training usually uses 1, as DeepV2D).
+            mode: ``"keyframe"`` or ``"global"`` (all pairs; runs the depth network once per frame).
+            depth_init: ``[B, H, W]`` metres, the depth the first motion call sees (ground truth,
+                filled ground truth or a cached prediction); default the constant ``init_depth``.
+            poses_init: ``[B, N, 4, 4]`` metres, the first motion call's initial poses; default
+                the pose-initialisation network.
+            depth_poses: ``[B, N, 4, 4]`` metres, poses given to every depth-network call instead
+                of the motion network's (ground-truth poses early in training).
+            pose_perturbation: ``[B, N, 6]`` tangent noise ``g <- exp(delta) g`` on the first
+                initial poses, translation part in the internal unit (DeepV2D's training delta).
+
+        Returns:
+            :class:`ModelOutput` (internal unit): ``.motion[k]`` holds the 1 + 3 pose sets,
+            residual flows, confidences, targets and residuals of iteration k; ``.depth[k]`` the
+            two heads' depths and logits, sigma, confidence and entropy; ``.depths`` and
+            ``.pose_sets`` flatten them in order. The motion network sees a detached depth.
+        """
+        self._check_clip(images, intrinsics)
+        if iterations < 1:
+            raise ValueError(f"iterations: expected >= 1, got {iterations}")
+        B, N, _, H, W = images.shape
+        global_mode = mode == "global"
+        if depth_init is None:
+            depth = images.new_full((B, H, W), self.config.init_depth * self.config.depth_scale)
+        else:
+            check_shape("depth_init", depth_init, [B, H, W])
+            depth = self._depth_in(depth_init.to(images.dtype))
+        if global_mode:
+            depth = depth[:, None].expand(B, N, H, W)
+        poses = None
+        if poses_init is not None:
+            check_shape("poses_init", poses_init, [B, N, 4, 4])
+            poses = self._poses_in(poses_init.to(images.dtype))
+        fixed_poses = None
+        if depth_poses is not None:
+            check_shape("depth_poses", depth_poses, [B, N, 4, 4])
+            fixed_poses = self._poses_in(depth_poses.to(images.dtype))
+
+        out = ModelOutput(motion=[], depth=[], depth_scale=self.config.depth_scale)
+        for it in range(iterations):
+            m = self.motion(images, depth.detach(), intrinsics, poses, mode=mode,
+                            perturbation=pose_perturbation if it == 0 else None)
+            poses = m.final_poses
+            d_poses = poses if fixed_poses is None else fixed_poses
+            d = self.depth(images, d_poses, intrinsics)
+            out.motion.append(m)
+            out.depth.append(d)
+            depth = self._all_frame_depths(images, d_poses, intrinsics, d) if global_mode else d.depth
+        return out
+
+    def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput) -> torch.Tensor:
+        """``[B, N, H, W]``: the keyframe's depth and, for global mode, every other frame's."""
+        N = images.shape[1]
+        depths = [key.depth]
+        for i in range(1, N):
+            order = [i] + [k for k in range(N) if k != i]
+            depths.append(self.depth(images[:, order], poses[:, order], intrinsics).depth)
+        return torch.stack(depths, dim=1)
+
+    def motion_only(
+        self,
+        images: torch.Tensor,
+        depth: torch.Tensor,
+        poses_init: torch.Tensor | None,
+        intrinsics: torch.Tensor,
+        mode: str = "keyframe",
+        pose_perturbation: torch.Tensor | None = None,
+        flow_override: FlowOverride | None = None,
+    ) -> ModelOutput:
+        """One motion-network call given a depth (stage-1 training).
+
+        Args:
+            images: ``[B, N, 3, H, W]`` in [0, 255], keyframe first.
+            depth: ``[B, H, W]`` keyframe depth in metres (``[B, N, H, W]`` in global mode).
+            poses_init: ``[B, N, 4, 4]`` metres, or None for the pose-initialisation network.
+            intrinsics: ``[B, 4]``.
+            mode, pose_perturbation: as in :meth:`forward`.
+            flow_override: replaces the residual-flow network (diagnostics, oracle tests).
+
+        Returns:
+            :class:`ModelOutput` with one :class:`MotionOutput` and no depth outputs.
+        """
+        self._check_clip(images, intrinsics)
+        B, N, _, H, W = images.shape
+        check_shape("depth", depth, [B, H, W] if depth.dim() == 3 else [B, N, H, W])
+        poses = None if poses_init is None else self._poses_in(poses_init.to(images.dtype))
+        m = self.motion(images, self._depth_in(depth.to(images.dtype)), intrinsics, poses, mode=mode,
+                        perturbation=pose_perturbation, flow_override=flow_override)
+        return ModelOutput(motion=[m], depth=[], depth_scale=self.config.depth_scale)
+
+    def depth_only(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor) -> ModelOutput:
+        """One depth-network call given poses (metres), e.g. ground truth.
+
+        Returns:
+            :class:`ModelOutput` with one :class:`DepthOutput` and no motion outputs.
+        """
+        self._check_clip(images, intrinsics)
+        check_shape("poses", poses, [images.shape[0], images.shape[1], 4, 4])
+        d = self.depth(images, self._poses_in(poses.to(images.dtype)), intrinsics)
+        return ModelOutput(motion=[], depth=[d], depth_scale=self.config.depth_scale)
+
+    # --- inference --------------------------------------------------------------------------------
+    def predict(
+        self,
+        images: Any,
+        intrinsics: Any,
+        iterations: int | None = None,
+        keyframe: int = 0,
+        mode: str = "keyframe",
+        resize: bool = True,
+    ) -> Prediction:
+        """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
+
+        Images whose size differs from ``config.height x config.width`` are resized bilinearly
+        (antialiased) to it, the intrinsics scaled to match (``resize_intrinsics``), and depth,
+        sigma, confidence and entropy resized back bilinearly to the input size; poses are metric
+        and need no change. With ``resize=False`` the networks run at the input size, which must
+        then be a multiple of ``config.size_multiple``.
+
+        Args:
+            images: ``[B, N, 3, H, W]``, ``[N, 3, H, W]``, ``[N, H, W, 3]`` or a list of N frames;
+                torch or numpy, uint8 or float in [0, 255]; N >= 2.
+            intrinsics: ``[4]`` or ``[B, 4]`` = ``[fx, fy, cx, cy]`` in pixels of the input.
+            iterations: motion/depth alternations (default ``config.iterations``, 5).
+            keyframe: index of the keyframe among the N frames.
+            mode: ``"keyframe"`` or ``"global"`` (all-pairs pose graph, slower).
+            resize: resize to the config's size (True) or run at the input size.
+
+        Returns:
+            :class:`Prediction`: ``depth``, ``sigma`` (metres), ``confidence``, ``entropy``
+            ``[B, H, W]`` and ``poses [B, N, 4, 4]`` (world-to-camera, metres, caller's frame order,
+            keyframe identity).
+        """
+        clip = as_clip_images(images)
+        B, N, _, H, W = clip.shape
+        K = as_intrinsics(intrinsics, B)
+        if isinstance(keyframe, bool) or not isinstance(keyframe, int) or not 0 <= keyframe < N:
+            raise ValueError(f"keyframe: expected a frame index in [0, {N}), got {keyframe!r}")
+        iterations = self.config.iterations if iterations is None else iterations
+        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+            raise ValueError(f"iterations: expected a positive integer, got {iterations!r}")
+        if mode not in ("keyframe", "global"):
+            raise ValueError(f"mode: expected 'keyframe' or 'global', got {mode!r}")
+
+        order = [keyframe] + [i for i in range(N) if i != keyframe]
+        device = next(self.parameters()).device
+        clip, K = clip[:, order].to(device), K.to(device)
+        size, net_size = (H, W), (self.config.height, self.config.width)
+        resized = resize and size != net_size
+        if resized:
+            clip = F.interpolate(clip.flatten(0, 1), size=net_size, mode="bilinear", align_corners=False,
+                                 antialias=True).view(B, N, 3, *net_size).clamp(0, 255)
+            K = resize_intrinsics(K, size, net_size)
+
+        was_training = self.training
+        self.eval()
+        try:
+            with torch.inference_mode():
+                out = self.forward(clip, K, iterations=iterations, mode=mode)
+        finally:
+            self.train(was_training)
+
+        d = out.depth[-1]
+        scale = self.config.depth_scale
+
+        def back(x: torch.Tensor | None) -> torch.Tensor | None:
+            if x is None or not resized:
+                return x
+            return F.interpolate(x[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+
+        poses_net = scale_translation(out.final_poses, 1.0 / scale)
+        poses = torch.empty_like(poses_net)
+        poses[:, order] = poses_net  # back to the caller's frame order
+        sigma = back(d.sigma)
+        return Prediction(
+            depth=back(d.depth / scale),
+            sigma=None if sigma is None else sigma / scale,
+            confidence=back(d.confidence),
+            entropy=back(d.entropy),
+            poses=poses,
+            keyframe=keyframe,
+        )
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike, record: dict[str, Any] | None = None):
+        """Write ``<path>.safetensors`` and ``<path>.json`` (config and the training ``record``).
+
+        Returns:
+            The two paths.
+        """
+        return save_checkpoint(path, self.config, self.state_dict(), record)
+
+    @classmethod
+    def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> DeepV2cD:
+        """Load a checkpoint written by :meth:`save` (``path`` with or without a suffix).
+
+        Raises:
+            FileNotFoundError: a file is missing.
+            ValueError: truncated or foreign files, or a config that does not match the weights.
+        """
+        config, state, record = load_checkpoint(path)
+        model = cls(config)
+        check_state(model.state_dict(), state, str(path))
+        model.load_state_dict(state)
+        model.training_record = record
+        return model.to(device).eval()
+
+    def num_parameters(self) -> dict[str, int]:
+        """Trainable parameters per part: motion, depth (without the uncertainty head), uncertainty."""
+        def count(m: nn.Module | None) -> int:
+            return 0 if m is None else sum(p.numel() for p in m.parameters() if p.requires_grad)
+
+        unc = count(self.depth.uncertainty)
+        return {"motion": count(self.motion), "depth": count(self.depth) - unc, "uncertainty": unc,
+                "total": count(self)}
+
+
+__all__ = ["DeepV2cD", "ModelOutput", "MotionOutput", "DepthOutput", "Prediction"]

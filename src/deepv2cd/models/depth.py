@@ -1,0 +1,124 @@
+"""Depth network: keyframe depth, probability volumes and learned uncertainty from images and poses.
+
+    features  F_i = encoder(I_i)                        [B, N, L, H/4, W/4]   (2D hourglasses)
+    volume    C_j = [F_key, Phi(F_j, Psi_kj(x, z_d))]   [B, N-1, 2L, D, H/4, W/4]
+    matching  C   = mean_j res3d(conv1x1(C_j))          [B, C, D, H/4, W/4]   (view pooling)
+    regularise with stacked 3D hourglasses; after each one a depth head gives logits [B, D, H, W],
+    P = softmax_D(logits), Z = sum_d P(z_d) z_d (soft-argmax); beside the last head the uncertainty
+    head gives f and sigma = s (1 - f) + eps; the entropy of the last P is the baseline uncertainty.
+
+Everything runs in the internal depth unit (metres * depth_scale).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .._checks import check_intrinsics, check_shape
+from ..geometry import scale_intrinsics
+from .config import ModelConfig
+from .cost_volume import pairwise_cost_volume
+from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
+from .layers import Conv3d, Hourglass, PreActConv, Stem
+from .outputs import DepthOutput
+
+
+class DepthEncoder(nn.Module):
+    """Images ``[B, 3, H, W]`` in [-1, 1] -> features ``[B, L, H/4, W/4]``.
+
+    Residual stem to 1/4 resolution, ``hg2d_count`` stacked 2D hourglasses and a 1x1 conv to L.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        norm, mom = cfg.depth_norm, cfg.bn_momentum
+        self.stem = Stem(cfg.depth_stem_dim, cfg.depth_stem_blocks, cfg.depth_encoder_dim,
+                         cfg.depth_encoder_blocks, norm, mom)
+        self.hourglasses = nn.Sequential(*[
+            Hourglass(cfg.depth_encoder_dim, cfg.hg2d_levels, cfg.hg2d_expand, 2, norm, mom)
+            for _ in range(cfg.hg2d_count)
+        ])
+        self.embed = nn.Conv2d(cfg.depth_encoder_dim, cfg.feature_dim, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.embed(self.hourglasses(self.stem(x)))
+
+
+class DepthNetwork(nn.Module):
+    """The depth network of DeepV2cD (DeepV2D's avg-pooling stereo network plus the uncertainty head).
+
+    Args:
+        cfg: the model configuration.
+
+    Example:
+        >>> cfg = ModelConfig.preset("cpu").replace(height=32, width=64)
+        >>> net = DepthNetwork(cfg).eval()
+        >>> out = net(torch.rand(1, 3, 3, 32, 64) * 255, torch.eye(4).repeat(1, 3, 1, 1),
+        ...           torch.tensor([[40.0, 40.0, 31.5, 15.5]]))
+        >>> out.depth.shape, len(out.depths)
+        (torch.Size([1, 32, 64]), 2)
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        norm, mom = cfg.depth_norm, cfg.bn_momentum
+        self.encoder = DepthEncoder(cfg)
+        self.pair_embed = Conv3d(2 * cfg.feature_dim, cfg.volume_dim, 1)
+        self.pair_conv1 = PreActConv(cfg.volume_dim, cfg.volume_dim, 3, norm, momentum=mom)
+        self.pair_conv2 = PreActConv(cfg.volume_dim, cfg.volume_dim, 3, norm, momentum=mom)
+        self.hourglasses = nn.ModuleList(
+            Hourglass(cfg.volume_dim, cfg.hg3d_levels, cfg.hg3d_expand, 3, norm, mom) for _ in range(cfg.hg3d_count)
+        )
+        self.heads = nn.ModuleList(DepthHead(cfg.volume_dim, cfg.head_dim, norm, mom) for _ in range(cfg.hg3d_count))
+        self.uncertainty = (
+            UncertaintyHead(cfg.volume_dim, cfg.uncertainty_dim, cfg.uncertainty_layers, norm, mom)
+            if cfg.uncertainty_head else None
+        )
+        values = depth_hypotheses(cfg.min_depth, cfg.max_depth, cfg.depth_bins) * cfg.depth_scale
+        self.register_buffer("depth_values", values, persistent=False)
+
+    def forward(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor) -> DepthOutput:
+        """Run the depth network.
+
+        Args:
+            images: ``[B, N, 3, H, W]`` float in [0, 255], keyframe first, N >= 2.
+            poses: ``[B, N, 4, 4]`` world-to-camera poses, translation in the internal unit.
+            intrinsics: ``[B, 4]`` at the images' resolution.
+
+        Returns:
+            :class:`DepthOutput` (internal unit).
+        """
+        check_shape("images", images, ["B", "N", 3, "H", "W"])
+        B, N, _, H, W = images.shape
+        if N < 2:
+            raise ValueError(f"images: the depth network needs at least 2 frames, got {N}")
+        check_shape("poses", poses, [B, N, 4, 4])
+        check_intrinsics("intrinsics", intrinsics)
+        check_shape("intrinsics", intrinsics, [B, 4])
+
+        x = 2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0
+        feats = self.encoder(x)
+        h, w = feats.shape[-2:]
+        feats = feats.view(B, N, -1, h, w)
+
+        K4 = scale_intrinsics(intrinsics.to(feats.dtype), 0.25)
+        volume = pairwise_cost_volume(feats, poses, K4, self.depth_values)  # [B, N-1, 2L, D, h, w]
+        v = self.pair_embed(volume.flatten(0, 1))
+        v = v + self.pair_conv2(self.pair_conv1(v))
+        v = v.view(B, N - 1, *v.shape[1:]).mean(1)  # view pooling: any N, order-free
+
+        logits, depths = [], []
+        for hourglass, head in zip(self.hourglasses, self.heads):
+            v = hourglass(v)
+            lg = head(v, (H, W))
+            logits.append(lg)
+            depths.append(soft_argmax(lg, self.depth_values))
+
+        confidence = sigma = None
+        if self.uncertainty is not None:
+            confidence = self.uncertainty(v, (H, W))
+            sigma = sigma_from_confidence(confidence, self.cfg.sigma_scale, self.cfg.sigma_eps)
+        return DepthOutput(depths=depths, logits=logits, confidence=confidence, sigma=sigma,
+                           entropy=entropy(logits[-1]), depth_values=self.depth_values)

@@ -1,0 +1,240 @@
+"""Building blocks: pre-activation convolutions, residual blocks, 2D and 3D hourglasses.
+
+DeepV2D's convolutions are pre-activation (normalise, ReLU, then convolve), and its hourglasses
+(Newell et al. 2016) add ``expand`` channels at every level:
+
+    out = up(conv(inner(conv(pool(x'))))) + x',    x' = x + conv(conv(x))
+
+with 2x2(x2) max pooling and nearest-neighbour 2x upsampling. Layers work on ``[B, C, H, W]`` (2D)
+or ``[B, C, D, H, W]`` (3D) tensors; odd sizes are handled by ceil-mode pooling and cropping the
+upsampled map to the skip connection's size.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def norm_layer(kind: str, channels: int, dims: int, momentum: float = 0.1) -> nn.Module:
+    """A normalisation layer for ``dims``-D feature maps: ``"batch"``, ``"group"`` or ``"none"``."""
+    if kind == "batch":
+        return (nn.BatchNorm2d if dims == 2 else nn.BatchNorm3d)(channels, eps=1e-5, momentum=momentum)
+    if kind == "group":
+        groups = next(g for g in (8, 4, 2, 1) if channels % g == 0)
+        return nn.GroupNorm(groups, channels)
+    if kind == "none":
+        return nn.Identity()
+    raise ValueError(f"norm: expected 'batch', 'group' or 'none', got {kind!r}")
+
+
+# PyTorch's CPU backend runs a 3D convolution through oneDNN only when the batch is > 1 or
+# B * C * D * H exceeds this; below it falls back to an im2col kernel that is 3-5x slower than the
+# same convolution written as 2D convolutions over the D slices (measured on the cpu preset).
+_ONEDNN_3D_MIN = 20480
+
+
+def conv3d_as_2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """A stride-1, 'same'-padded 3D convolution as a sum of 2D convolutions over the D taps.
+
+    ``y[:, :, d] = sum_k conv2d(x[:, :, d + k - r], weight[:, :, k])`` with zero padding in D.
+    Numerically the same as ``F.conv3d(x, weight, bias, padding=k // 2)``.
+
+    Args:
+        x: ``[B, C, D, H, W]``; weight: ``[O, C, k, k, k]`` (odd k); bias: ``[O]`` or None.
+
+    Returns:
+        ``[B, O, D, H, W]``.
+    """
+    B, C, D, H, W = x.shape
+    k = weight.shape[2]
+    r = k // 2
+    xs = F.pad(x, (0, 0, 0, 0, r, r)).transpose(1, 2).contiguous()  # [B, D + 2r, C, H, W]
+    y = None
+    for tap in range(k):
+        part = F.conv2d(xs[:, tap:tap + D].reshape(B * D, C, H, W), weight[:, :, tap],
+                        bias if tap == 0 else None, padding=r)
+        y = part if y is None else y + part
+    return y.view(B, D, -1, H, W).transpose(1, 2)
+
+
+class Conv3d(nn.Conv3d):
+    """``nn.Conv3d`` (same parameters and checkpoints) with a faster CPU path for small volumes.
+
+    Example:
+        >>> conv = Conv3d(4, 4, 3, padding=1)
+        >>> x = torch.rand(1, 4, 4, 5, 6)
+        >>> torch.allclose(conv(x), F.conv3d(x, conv.weight, conv.bias, padding=1), atol=1e-5)
+        True
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        k = self.kernel_size[0]
+        if (
+            x.device.type == "cpu" and x.dim() == 5 and x.shape[0] == 1
+            and x.shape[0] * x.shape[1] * x.shape[2] * x.shape[3] <= _ONEDNN_3D_MIN
+            and self.kernel_size == (k, k, k) and k % 2 == 1 and self.stride == (1, 1, 1)
+            and self.padding == (k // 2,) * 3 and self.dilation == (1, 1, 1) and self.groups == 1
+            and self.padding_mode == "zeros"
+        ):
+            return conv3d_as_2d(x, self.weight, self.bias)
+        return super().forward(x)
+
+
+def _conv(dims: int, cin: int, cout: int, kernel: int, stride: int = 1) -> nn.Module:
+    cls = nn.Conv2d if dims == 2 else Conv3d
+    return cls(cin, cout, kernel, stride=stride, padding=kernel // 2)
+
+
+class PreActConv(nn.Module):
+    """``conv(relu(norm(x)))``: DeepV2D's ``conv2d`` / ``conv3d`` helpers (3x3 or 3x3x3).
+
+    Args:
+        cin, cout: channels.
+        dims: 2 or 3.
+        norm: normalisation kind (see :func:`norm_layer`).
+        stride: convolution stride.
+        kernel: kernel size (3).
+
+    Example:
+        >>> PreActConv(8, 16, dims=3)(torch.zeros(1, 8, 4, 4, 4)).shape
+        torch.Size([1, 16, 4, 4, 4])
+    """
+
+    def __init__(self, cin: int, cout: int, dims: int = 2, norm: str = "batch", stride: int = 1,
+                 kernel: int = 3, momentum: float = 0.1) -> None:
+        super().__init__()
+        self.norm = norm_layer(norm, cin, dims, momentum)
+        self.conv = _conv(dims, cin, cout, kernel, stride)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(F.relu(self.norm(x)))
+
+
+class ResBlock2d(nn.Module):
+    """Residual pair of pre-activation 3x3 convs; stride 2 moves the second conv and adds a 1x1
+    strided projection on the skip path.
+
+    Args:
+        cin, cout: channels (``cin == cout`` unless ``stride == 2``).
+        stride: 1 or 2.
+
+    Example:
+        >>> ResBlock2d(16, 32, stride=2)(torch.zeros(1, 16, 8, 8)).shape
+        torch.Size([1, 32, 4, 4])
+    """
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, norm: str = "batch", momentum: float = 0.1) -> None:
+        super().__init__()
+        if stride not in (1, 2):
+            raise ValueError(f"stride: expected 1 or 2, got {stride}")
+        if stride == 1 and cin != cout:
+            raise ValueError(f"cin, cout: a stride-1 residual block keeps the width, got {cin} -> {cout}")
+        self.conv1 = PreActConv(cin, cout, 2, norm, momentum=momentum)
+        self.conv2 = PreActConv(cout, cout, 2, norm, stride=stride, momentum=momentum)
+        self.skip = nn.Conv2d(cin, cout, 1, stride=2) if stride == 2 else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.skip(x) + self.conv2(self.conv1(x))
+
+
+def upsample_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Nearest-neighbour 2x upsampling of ``x`` cropped to ``ref``'s spatial size (2D or 3D).
+
+    The pooled map has ``ceil(n / 2)`` cells, so its 2x upsampling covers ``ref`` and the crop
+    removes only the padding cell of odd sizes.
+    """
+    up = F.interpolate(x, scale_factor=2, mode="nearest")
+    slices = [slice(None), slice(None)] + [slice(0, n) for n in ref.shape[2:]]
+    return up[tuple(slices)]
+
+
+class Hourglass(nn.Module):
+    """A recursive hourglass of ``levels`` levels in 2D or 3D (DeepV2D's ``hourglass_2d/3d``).
+
+    At each level: a residual pair at the current width, 2x max pooling, a conv to ``dim + expand``
+    channels, the next level (or, at the bottom, one conv in 2D and a residual pair in 3D), a conv
+    back to ``dim``, nearest upsampling and the skip sum.
+
+    Args:
+        dim: channels in and out.
+        levels: number of 2x poolings (the input size should be divisible by ``2**levels``).
+        expand: channels added per level.
+        dims: 2 or 3.
+        norm: normalisation kind.
+
+    Example:
+        >>> hg = Hourglass(8, levels=2, expand=4, dims=3)
+        >>> hg(torch.zeros(1, 8, 4, 8, 8)).shape
+        torch.Size([1, 8, 4, 8, 8])
+    """
+
+    def __init__(self, dim: int, levels: int, expand: int, dims: int = 2, norm: str = "batch",
+                 momentum: float = 0.1) -> None:
+        super().__init__()
+        if levels < 1:
+            raise ValueError(f"levels: expected >= 1, got {levels}")
+        inner = dim + expand
+        self.dims = dims
+        self.res1 = PreActConv(dim, dim, dims, norm, momentum=momentum)
+        self.res2 = PreActConv(dim, dim, dims, norm, momentum=momentum)
+        self.down = PreActConv(dim, inner, dims, norm, momentum=momentum)
+        if levels > 1:
+            self.inner = Hourglass(inner, levels - 1, expand, dims, norm, momentum)
+        elif dims == 2:
+            self.inner = PreActConv(inner, inner, dims, norm, momentum=momentum)
+        else:
+            self.inner = _Residual(PreActConv(inner, inner, dims, norm, momentum=momentum),
+                                   PreActConv(inner, inner, dims, norm, momentum=momentum))
+        self.up = PreActConv(inner, dim, dims, norm, momentum=momentum)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x + self.res2(self.res1(x))
+        pool = F.max_pool2d if self.dims == 2 else F.max_pool3d
+        low = self.up(self.inner(self.down(pool(x, 2, ceil_mode=True))))
+        return upsample_like(low, x) + x
+
+
+class _Residual(nn.Module):
+    """``x + b(a(x))``."""
+
+    def __init__(self, a: nn.Module, b: nn.Module) -> None:
+        super().__init__()
+        self.a, self.b = a, b
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.b(self.a(x))
+
+
+class Stem(nn.Module):
+    """Image encoder to 1/4 resolution shared by the motion and depth networks.
+
+    7x7 conv stride 2 to ``stem_dim``, ``stem_blocks`` residual blocks at 1/2, one strided residual
+    block to ``dim`` and ``blocks - 1`` more at 1/4.
+
+    Args:
+        stem_dim, stem_blocks: width and blocks at 1/2 resolution.
+        dim, blocks: width and blocks (the first one strided) at 1/4 resolution.
+
+    Example:
+        >>> Stem(8, 1, 16, 2, norm="none")(torch.zeros(2, 3, 32, 48)).shape
+        torch.Size([2, 16, 8, 12])
+    """
+
+    def __init__(self, stem_dim: int, stem_blocks: int, dim: int, blocks: int, norm: str = "batch",
+                 momentum: float = 0.1) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(3, stem_dim, 7, stride=2, padding=3)
+        layers = [ResBlock2d(stem_dim, stem_dim, 1, norm, momentum) for _ in range(stem_blocks)]
+        layers.append(ResBlock2d(stem_dim, dim, 2, norm, momentum))
+        layers += [ResBlock2d(dim, dim, 1, norm, momentum) for _ in range(blocks - 1)]
+        self.blocks = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.blocks(self.conv(x))
+
+
+def count_parameters(module: nn.Module) -> int:
+    """Number of trainable parameters."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)

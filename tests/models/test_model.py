@@ -1,0 +1,189 @@
+"""DeepV2cD end to end: shapes and units, keyframe handling, view-order invariance, input checks."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from deepv2cd.models import DeepV2cD, ModelConfig, scale_translation
+
+K_TINY = [38.4, 38.4, 31.5, 15.5]
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return DeepV2cD(ModelConfig.preset("cpu").replace(height=32, width=64)).eval()
+
+
+def _images(n, h=32, w=64, b=None):
+    shape = (n, 3, h, w) if b is None else (b, n, 3, h, w)
+    return torch.rand(*shape) * 255
+
+
+@pytest.mark.parametrize("frames", [2, 3, 5])
+@pytest.mark.parametrize("size, resize", [((32, 64), False), ((64, 96), False), ((40, 72), True)])
+def test_predict_shapes_and_units(model, frames, size, resize):
+    cfg = model.config
+    H, W = size
+    K = torch.tensor([0.6 * W, 0.6 * W, (W - 1) / 2, (H - 1) / 2])
+    pred = model.predict(_images(frames, H, W, b=2), K, iterations=1, resize=resize)
+    assert pred.depth.shape == pred.sigma.shape == pred.entropy.shape == pred.confidence.shape == (2, H, W)
+    assert pred.poses.shape == (2, frames, 4, 4)
+    # depth in metres: a convex combination of the hypotheses min_depth..max_depth
+    assert pred.depth.min() >= cfg.min_depth - 1e-4 and pred.depth.max() <= cfg.max_depth + 1e-4
+    lo, hi = cfg.sigma_eps / cfg.depth_scale, (cfg.sigma_scale + cfg.sigma_eps) / cfg.depth_scale
+    assert pred.sigma.min() >= lo - 1e-4 and pred.sigma.max() <= hi + 1e-4
+    assert pred.entropy.min() >= 0 and pred.entropy.max() <= math.log(cfg.depth_bins) + 1e-5
+    assert pred.confidence.min() >= 0 and pred.confidence.max() <= 1
+    assert torch.allclose(pred.poses[:, 0], torch.eye(4).expand(2, 4, 4), atol=1e-6)
+    R = pred.poses[..., :3, :3]
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3).expand_as(R), atol=1e-4)
+
+
+@pytest.mark.parametrize("frames", [2, 3, 5])
+def test_forward_returns_every_intermediate_output(model, frames):
+    cfg = model.config
+    images = _images(frames, b=1)
+    K = torch.tensor([K_TINY])
+    out = model(images, K, iterations=2)
+    assert len(out.motion) == len(out.depth) == 2
+    assert len(out.depths) == 2 * cfg.hg3d_count and len(out.logits) == len(out.depths)
+    assert all(d.shape == (1, 32, 64) for d in out.depths)
+    assert all(lg.shape == (1, cfg.depth_bins, 32, 64) for lg in out.logits)
+    assert len(out.pose_sets) == 2 * (1 + cfg.flow_updates)
+    m = out.motion[0]
+    E = frames - 1
+    for name in ("flows", "weight_logits", "weights", "coords", "targets", "residuals"):
+        items = getattr(m, name)
+        assert len(items) == cfg.flow_updates and all(x.shape == (1, E, 8, 16, 2) for x in items), name
+    assert all(v.shape == (1, E, 8, 16) and v.dtype == torch.bool for v in m.valid)
+    assert torch.allclose(m.targets[0], m.coords[0] + m.flows[0])
+    assert m.initialised and not out.motion[1].initialised
+    # internal unit: the forward's depth is the prediction's depth times depth_scale
+    pred = model.predict(images, K, iterations=2)
+    assert torch.allclose(pred.depth, out.final_depth / cfg.depth_scale, atol=1e-4)
+    assert torch.allclose(pred.poses, out.poses_in_metres(out.final_poses), atol=1e-5)
+    assert torch.allclose(pred.sigma, out.sigmas[-1] / cfg.depth_scale, atol=1e-4)
+
+
+def test_depth_only_uses_the_given_poses_in_metres(model):
+    images, K = _images(3, b=1), torch.tensor([K_TINY])
+    poses = torch.eye(4).repeat(1, 3, 1, 1)
+    poses[0, 1:, 2, 3] = torch.tensor([-1.0, -2.0])
+    a = model.depth_only(images, poses, K).depth[0]
+    b = model.depth.forward(images, scale_translation(poses, model.config.depth_scale), K)
+    assert torch.allclose(a.depth, b.depth) and not torch.allclose(a.depth, model.depth_only(
+        images, torch.eye(4).repeat(1, 3, 1, 1), K).depth[0].depth)
+
+
+def test_keyframe_index_reorders_and_returns_poses_in_input_order(model):
+    images = _images(4)
+    K = torch.tensor(K_TINY)
+    p2 = model.predict(images, K, iterations=1, keyframe=2)
+    order = [2, 0, 1, 3]
+    p0 = model.predict(images[order], K, iterations=1, keyframe=0)
+    assert torch.allclose(p2.poses[0, 2], torch.eye(4), atol=1e-6)
+    assert torch.allclose(p2.depth, p0.depth, atol=1e-5)
+    assert torch.allclose(p2.poses[0, order], p0.poses[0], atol=1e-5)
+
+
+def test_swapping_non_key_frames_leaves_depth_unchanged(model):
+    images = _images(4, b=1)
+    K = torch.tensor([K_TINY])
+    poses = torch.eye(4).repeat(1, 4, 1, 1)
+    poses[0, 1:, :3, 3] = torch.tensor([[0.1, 0.0, -0.8], [-0.05, 0.02, -1.6], [0.0, 0.0, -2.4]])
+    perm = [0, 3, 1, 2]
+    a = model.depth_only(images, poses, K).depth[0]
+    b = model.depth_only(images[:, perm], poses[:, perm], K).depth[0]
+    for x, y in zip(a.depths + [a.sigma, a.entropy], b.depths + [b.sigma, b.entropy]):
+        assert torch.allclose(x, y, atol=1e-5)
+    # the whole coupled inference too (pairwise pose init, keyframe pose graph, mean pooling)
+    pa = model.predict(images, K, iterations=2)
+    pb = model.predict(images[:, perm], K, iterations=2)
+    assert torch.allclose(pa.depth, pb.depth, atol=1e-4)
+    assert torch.allclose(pa.poses[:, perm], pb.poses, atol=1e-5)
+
+
+def test_predict_accepts_numpy_channels_last_uint8_and_lists(model):
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, size=(3, 32, 64, 3), dtype=np.uint8)
+    a = model.predict(frames, np.array(K_TINY), iterations=1)
+    b = model.predict(torch.from_numpy(frames).permute(0, 3, 1, 2).float(), torch.tensor(K_TINY), iterations=1)
+    c = model.predict(list(frames), K_TINY, iterations=1)
+    d = model.predict(frames[None], [K_TINY], iterations=1)
+    for p in (b, c, d):
+        assert torch.allclose(a.depth, p.depth, atol=1e-5)
+
+
+def test_resizing_scales_the_intrinsics(model):
+    # a clip at twice the size, with doubled intrinsics, predicts (nearly) what the small clip does
+    small = _images(3, 32, 64)
+    big = torch.nn.functional.interpolate(small, size=(64, 128), mode="bilinear", align_corners=False)
+    K_small = torch.tensor(K_TINY)
+    K_big = torch.tensor([2 * K_TINY[0], 2 * K_TINY[1], 2 * (K_TINY[2] + 0.5) - 0.5, 2 * (K_TINY[3] + 0.5) - 0.5])
+    seen = []
+    forward = model.forward
+
+    def spy(images, intrinsics, **kw):
+        seen.append((images.shape, intrinsics.clone()))
+        return forward(images, intrinsics, **kw)
+
+    model.forward = spy
+    try:
+        ps = model.predict(small, K_small, iterations=1)
+        pb = model.predict(big, K_big, iterations=1)
+    finally:
+        del model.forward
+    assert seen[1][0] == (1, 3, 3, 32, 64) and torch.allclose(seen[1][1], K_small[None], atol=1e-5)
+    assert pb.depth.shape == (1, 64, 128)
+    down = torch.nn.functional.avg_pool2d(pb.depth[:, None], 2)[:, 0]
+    assert (down - ps.depth).abs().mean() < 0.05 * ps.depth.mean()
+
+
+def test_without_uncertainty_head_it_is_deepv2d():
+    cfg = ModelConfig.preset("cpu").replace(height=32, width=64, uncertainty_head=False)
+    model = DeepV2cD(cfg).eval()
+    assert model.depth.uncertainty is None and model.num_parameters()["uncertainty"] == 0
+    pred = model.predict(_images(2), K_TINY, iterations=1)
+    assert pred.sigma is None and pred.confidence is None and pred.entropy.shape == (1, 32, 64)
+
+
+def test_global_mode_runs(model):
+    pred = model.predict(_images(3), K_TINY, iterations=1, mode="global")
+    assert pred.depth.shape == (1, 32, 64) and torch.allclose(pred.poses[0, 0], torch.eye(4), atol=1e-6)
+
+
+def test_predict_keeps_training_mode(model):
+    model.train()
+    model.predict(_images(2), K_TINY, iterations=1)
+    assert model.training
+    model.eval()
+
+
+@pytest.mark.parametrize(
+    "images, intrinsics, kwargs, word",
+    [
+        (torch.rand(3, 32, 64), K_TINY, {}, "expected"),                      # wrong rank
+        (torch.rand(1, 1, 3, 32, 64), K_TINY, {}, "at least 2 frames"),      # one frame
+        ([np.zeros((32, 64, 3)), np.zeros((32, 60, 3))], K_TINY, {}, "same size"),
+        (torch.rand(2, 3, 32, 64), [1.0, 2.0, 3.0], {}, "intrinsics"),        # wrong shape
+        (torch.rand(2, 2, 3, 32, 64), torch.rand(3, 4) + 1, {}, "intrinsics"),  # wrong batch
+        (torch.rand(2, 3, 32, 64), [0.0, 40.0, 31.5, 15.5], {}, "positive"),  # non-positive focal
+        (torch.rand(2, 3, 40, 64), K_TINY, {"resize": False}, "multiples of 32"),
+        (torch.rand(2, 4, 32, 64), K_TINY, {}, "colour channels"),
+        (torch.rand(2, 3, 32, 64), K_TINY, {"keyframe": 2}, "keyframe"),
+        (torch.rand(2, 3, 32, 64), K_TINY, {"iterations": 0}, "iterations"),
+        (torch.rand(2, 3, 32, 64), K_TINY, {"mode": "all"}, "mode"),
+        ("frames.png", K_TINY, {}, "images"),
+    ],
+)
+def test_bad_input_raises_one_clear_value_error(model, images, intrinsics, kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        model.predict(images, intrinsics, **kwargs)
+
+
+def test_forward_rejects_sizes_it_cannot_divide(model):
+    with pytest.raises(ValueError, match="multiples of 32"):
+        model(torch.rand(1, 2, 3, 48, 64), torch.tensor([K_TINY]))

@@ -75,7 +75,7 @@ class _Drive:
     length: int
     images: frozenset[int]
     velodyne: frozenset[int]
-    improved_dir: Path | None
+    improved_dir: Path
     improved: frozenset[int]
 
     def image(self, k: int) -> Path:
@@ -194,14 +194,16 @@ class KITTIRaw(Dataset):
             if not path.is_dir():
                 self._drives[key] = None
                 return None
-            improved_dir = self._improved_dir(date, drive, camera)
+            # Where the annotated maps are; when absent, where they would be (named in skip messages).
+            improved_dir = self._improved_dir(date, drive, camera) or \
+                path / "proj_depth" / "groundtruth" / f"image_0{camera}"
             self._drives[key] = _Drive(
                 date=date, drive=drive, camera=camera, path=path,
                 length=len(_frame_numbers(path / "oxts" / "data", ".txt")),
                 images=_frame_numbers(path / f"image_0{camera}" / "data", ".png"),
                 velodyne=_frame_numbers(path / "velodyne_points" / "data", ".bin"),
                 improved_dir=improved_dir,
-                improved=_frame_numbers(improved_dir, ".png") if improved_dir else frozenset(),
+                improved=_frame_numbers(improved_dir, ".png"),
             )
             if (date, camera) not in self._calib:
                 # A missing or incomplete calibration is an error, not a skipped frame.
@@ -249,8 +251,7 @@ class KITTIRaw(Dataset):
             has_gt = req.frame in (drive.velodyne if self.gt == "velodyne" else drive.improved)
             if not has_gt:
                 if self.split_entries.frames:
-                    path = drive.velo(req.frame) if self.gt == "velodyne" or drive.improved_dir is None else \
-                        drive.improved_gt(req.frame)
+                    path = drive.velo(req.frame) if self.gt == "velodyne" else drive.improved_gt(req.frame)
                     self.skipped.append(str(path))
                 else:
                     # Annotated maps leave out the first and last frames of every drive: not an error.

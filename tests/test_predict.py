@@ -218,6 +218,21 @@ def test_predict_writes_every_output(tmp_path, fake_checkpoint, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
 
 
+def test_model_without_uncertainty_head_keeps_points_by_entropy(tmp_path, fake_checkpoint):
+    inp = write_frames(tmp_path / "clip", 3)
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", fake_checkpoint(FakeModel(sigma=False)), "--input", str(inp), "--out",
+                 str(out), "--keep", "25", "--ascii-ply", "--no-progress"]) == 0
+    kf = out / "kf_000000"
+    assert not (kf / "sigma.npy").exists() and not (kf / "sigma_color.png").exists()
+    entropy = np.load(kf / "entropy.npy")
+    ply = read_ply(kf / "points.ply")
+    assert ply["x"].size == round(0.25 * entropy.size)
+    # the fake's entropy grows with depth, so the most certain quarter is the nearest: the lowest rows
+    assert ply["z"].max() <= np.sort(np.load(kf / "depth.npy").ravel())[ply["x"].size - 1] + 1e-5
+    assert "(the 25% most certain by entropy)" in (out / "index.html").read_text()
+
+
 def test_long_input_slides_windows_and_chains_one_trajectory(tmp_path, fake_checkpoint):
     G = trajectory(12, seed=3)
     inp = write_frames(tmp_path / "seq", 12)

@@ -137,20 +137,21 @@ class ImageFolder:
         if size is not None and (len(size) != 2 or min(size) <= 0):
             raise ValueError(f"size: expected (H, W) with positive sizes, got {size}")
         self.is_video = self.path.is_file()
+        size = None if size is None else (int(size[0]), int(size[1]))
+        # Frames are resized as they are read, so a long video never holds its full-size frames at once.
+        self._size = size
+        self.original_size: tuple[int, int] = (0, 0)
         if self.is_video:
-            raw, self.names, self.fps = self._read_video(step, max_frames)
+            frames, self.names, self.fps = self._read_video(step, max_frames)
         else:
-            raw, self.names = self._read_folder(step, max_frames)
+            frames, self.names = self._read_folder(step, max_frames)
             self.fps = None
-        h0, w0 = raw[0].shape[:2]
-        self.original_size = (h0, w0)
+        h0, w0 = self.original_size
         K, self.intrinsics_source = self._find_intrinsics(intrinsics, h0, w0)
         K = torch.tensor(K, dtype=torch.float32)
         if size is not None:
-            size = (int(size[0]), int(size[1]))
-            raw = [_resize(f, size) for f in raw]
             K = resize_intrinsics(K, (h0, w0), size)
-        self.frames = np.stack(raw)
+        self.frames = np.stack(frames)
         self.intrinsics = K
         n = len(self.names)
         default = n // 2 if self.is_video else 0
@@ -160,6 +161,11 @@ class ImageFolder:
         self.keyframe = k % n
 
     # --- reading ----------------------------------------------------------------------------------
+
+    def _keep(self, frame: np.ndarray) -> np.ndarray:
+        if self.original_size == (0, 0):
+            self.original_size = (frame.shape[0], frame.shape[1])
+        return frame if self._size is None else _resize(frame, self._size)
 
     def _read_folder(self, step: int, max_frames: int | None) -> tuple[list[np.ndarray], list[str]]:
         files = sorted((p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
@@ -172,10 +178,11 @@ class ImageFolder:
         frames: list[np.ndarray] = []
         for f in files:
             img = _read_image(f)
-            if frames and img.shape != frames[0].shape:
+            h0, w0 = self.original_size
+            if frames and img.shape[:2] != (h0, w0):
                 raise ValueError(f"{f}: frame size {img.shape[1]}x{img.shape[0]} differs from "
-                                 f"{files[0].name}'s {frames[0].shape[1]}x{frames[0].shape[0]} (W x H)")
-            frames.append(img)
+                                 f"{files[0].name}'s {w0}x{h0} (W x H)")
+            frames.append(self._keep(img))
         return frames, [f.name for f in files]
 
     def _read_video(self, step: int, max_frames: int | None):
@@ -194,14 +201,17 @@ class ImageFolder:
             for i, frame in enumerate(iio.imiter(self.path, plugin="FFMPEG")):
                 if i % step:
                     continue
-                frames.append(np.ascontiguousarray(frame[..., :3], dtype=np.uint8))
+                frames.append(self._keep(np.ascontiguousarray(frame[..., :3], dtype=np.uint8)))
                 names.append(f"frame_{i:06d}")
                 if max_frames is not None and len(frames) >= max_frames:
                     break
         except (OSError, RuntimeError, ValueError, StopIteration) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
             if not frames:
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
                 raise ValueError(f"{self.path}: unreadable video ({first[:200]})") from None
+            # A truncated recording: keep the frames decoded so far, and say so.
+            warnings.warn(f"{self.path}: the video could not be read past frame {len(frames) * step - 1} "
+                          f"({first[:120]}); using the {len(frames)} frames before", UserWarning, stacklevel=3)
         if not frames:
             raise ValueError(f"{self.path}: the video has no frames")
         if len(frames) == 1:

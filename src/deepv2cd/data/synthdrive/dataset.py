@@ -2,8 +2,8 @@
 
 Clip ``i`` of a data set with seed ``s`` is a pure function of ``(s, i)``: the scene is drawn from
 ``numpy.random.default_rng([s, i, 0])``, the sensor noise from ``[s, i, 1]`` and the lidar's random
-drops from ``[s, i, 2]``. Nothing depends on the image size except the rendering itself, so the same
-clip can be rendered at 64 x 192 or 192 x 1088.
+drops of temporal frame ``t`` from ``[s, i, 2, t]``. Nothing depends on the image size except the
+rendering itself, so the same clip can be rendered at 64 x 192 or 192 x 1088.
 
 The standing splits use disjoint seeds, so no clip is in two of them.
 """
@@ -114,7 +114,7 @@ class SynthDrive(Dataset):
         i = self._index(index)
         scene = self.scene(i)
         return render_clip(scene, self.size, np.random.default_rng([self.seed, i, 1]), lidar_frames=lidar_frames,
-                           lidar_rng=np.random.default_rng([self.seed, i, 2]))
+                           lidar_seed=(self.seed, i, 2))
 
     def __getitem__(self, index: int) -> Clip:
         i = self._index(index)

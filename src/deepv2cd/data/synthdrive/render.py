@@ -204,7 +204,7 @@ def _boxes2d(scene: Scene, pose: np.ndarray, intrinsics, tau: float) -> np.ndarr
 
 
 def render_clip(scene: Scene, size: tuple[int, int], rng: np.random.Generator,
-                lidar_frames: tuple[int, ...] | None = None, lidar_rng: np.random.Generator | None = None,
+                lidar_frames: tuple[int, ...] | None = None, lidar_seed: tuple[int, ...] | None = None,
                 poses: np.ndarray | None = None) -> RenderedClip:
     """Render every frame of ``scene`` at ``size = (H, W)``.
 
@@ -213,7 +213,8 @@ def render_clip(scene: Scene, size: tuple[int, int], rng: np.random.Generator,
         size: ``(H, W)``.
         rng: sensor noise.
         lidar_frames: temporal indices that get a simulated lidar scan (default: the keyframe).
-        lidar_rng: random drops of the lidar (default: ``rng``).
+        lidar_seed: entropy of the lidar's random drops; frame ``t`` uses ``default_rng([*lidar_seed, t])``,
+            so a frame's scan does not depend on which other frames are scanned (default: ``rng``).
         poses: ``[T, 4, 4]`` cameras to render instead of the scene's (e.g. a stereo partner).
     """
     h, w = size
@@ -249,8 +250,8 @@ def render_clip(scene: Scene, size: tuple[int, int], rng: np.random.Generator,
         dynamic[i] = moving_prim[safe]
         boxes[i] = _boxes2d(scene, poses[i], K, tau)
     for i in (scene.key,) if lidar_frames is None else lidar_frames:
-        lidar[i] = simulate_lidar(scene, poses[i], float(scene.times[i]), K, depth[i], glass[i],
-                                  lidar_rng if lidar_rng is not None else rng)
+        drops = rng if lidar_seed is None else np.random.default_rng([*lidar_seed, i])
+        lidar[i] = simulate_lidar(scene, poses[i], float(scene.times[i]), K, depth[i], glass[i], drops)
     return RenderedClip(images=images, depth=depth, instance=instance, semantic=semantic, glass=glass,
                         dynamic=dynamic, below_horizon=below, poses=poses.copy(), intrinsics=K, key=scene.key,
                         tracks=scene.tracks, boxes2d=boxes, lidar=lidar)

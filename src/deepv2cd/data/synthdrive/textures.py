@@ -430,8 +430,8 @@ def surface(scene: Scene, ids: np.ndarray, P: np.ndarray, tau: float, rays: Rays
     g = np.flatnonzero(ids == GROUND_ID)
     if len(g):
         albedo[g], klass[g] = _ground(scene, P[g], None if rays is None else rays.take(g))
-    prim_ids = np.where(ids >= 0, ids, 0)
-    mat = np.where(ids >= 0, scene.material[prim_ids], -1)
+    mat = np.full(n, -1, np.int64)
+    mat[ids >= 0] = scene.material[ids[ids >= 0]]
     vans = np.array([t.label == "Van" for t in scene.tracks] + [False], bool)
     for m in np.unique(mat[mat >= 0]):
         sel = np.flatnonzero(mat == m)

@@ -44,7 +44,9 @@ def _synthdrive(req: DataRequest, gt: str) -> Dataset:
 def _vkitti2(req: DataRequest) -> Dataset:
     from .vkitti2 import VKITTI2
 
-    return VKITTI2(_need_root(req), split=req.split, frames=req.frames, size=req.size)
+    # Virtual KITTI 2 has no validation split of its own: "val" reads the held-out test windows.
+    split = "test" if req.split == "val" else req.split
+    return VKITTI2(_need_root(req), split=split, frames=req.frames, size=req.size)
 
 
 def _kitti_eigen(req: DataRequest, gt: str) -> Dataset:

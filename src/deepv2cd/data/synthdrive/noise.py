@@ -23,6 +23,10 @@ import numpy as np
 # offsets and scales it passes in, so a clip is a function of its seed alone.
 _N2 = 256
 _TABLE2 = np.random.default_rng(0x5D2).random(_N2 * _N2, dtype=np.float32)
+_GRID2 = _TABLE2.reshape(_N2, _N2)
+# For each cell (row j, column i): the values at (i, j), (i+1, j), (i, j+1), (i+1, j+1).
+_CORNERS2 = np.stack([_GRID2, np.roll(_GRID2, -1, 1), np.roll(_GRID2, -1, 0), np.roll(np.roll(_GRID2, -1, 0), -1, 1)],
+                     axis=-1).reshape(_N2 * _N2, 4).copy()
 _N3 = 64
 _TABLE3 = np.random.default_rng(0x5D3).random(_N3 * _N3 * _N3, dtype=np.float32)
 
@@ -40,16 +44,9 @@ def value_noise2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     yf = np.floor(y)
     sx = _smooth(x - xf)
     sy = _smooth(y - yf)
-    ix = xf.astype(np.int32) & (_N2 - 1)
-    iy = yf.astype(np.int32) & (_N2 - 1)
-    ix1 = (ix + 1) & (_N2 - 1)
-    r0 = iy << 8
-    r1 = ((iy + 1) & (_N2 - 1)) << 8
-    t = _TABLE2
-    a = t[r0 | ix]
-    b = t[r0 | ix1]
-    c = t[r1 | ix]
-    d = t[r1 | ix1]
+    idx = ((yf.astype(np.int32) & (_N2 - 1)) << 8) | (xf.astype(np.int32) & (_N2 - 1))
+    corners = _CORNERS2[idx]  # one gather of the cell's four lattice values
+    a, b, c, d = corners[..., 0], corners[..., 1], corners[..., 2], corners[..., 3]
     ab = a + (b - a) * sx
     cd = c + (d - c) * sx
     return ab + (cd - ab) * sy

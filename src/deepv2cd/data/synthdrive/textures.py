@@ -168,9 +168,10 @@ def _ground(scene: Scene, P: np.ndarray, rays: Rays | None):
     albedo = _mix(albedo, _WHITE_PAINT, paint)
     albedo = _mix(albedo, _YELLOW_PAINT, yellow)
 
-    soil = 1.0 + 0.6 * fbm2(x, y, fn, 2.5, 4, offset=s + 5)
-    terrain = np.asarray(road.terrain, np.float32)[None, :] * soil[:, None]
-    albedo = np.where(on_road[:, None], albedo, terrain)
+    off = np.flatnonzero(~on_road)
+    if len(off):
+        soil = 1.0 + 0.6 * fbm2(x[off], y[off], fn[off], 2.5, 4, offset=s + 5)
+        albedo[off] = np.asarray(road.terrain, np.float32)[None, :] * soil[:, None]
     klass = np.where(on_road, CLASS_ID["Road"], CLASS_ID["Terrain"]).astype(np.uint8)
     return albedo, klass
 
@@ -242,21 +243,20 @@ def _building(scene: Scene, f: _Face):
     # Wall: large-scale dirt and tone, then the style's pattern.
     tone = 1.0 + 0.8 * fbm2(u + seed, z, fn, 4.0, 3, offset=seed) + 0.45 * fbm2(u, z + seed, fn, 0.6, 3)
     wall = base * tone[:, None]
-    brick = style == 1
-    if brick.any():
-        row = np.floor(z / 0.075)
+    b = np.flatnonzero(style == 1)
+    if len(b):  # bricks, offset by half a brick every other row
+        ub, zb, fub, fvb = u[b], z[b], fu[b], fv[b]
+        row = np.floor(zb / 0.075)
         shift = (row % 2) * 0.125
-        mortar = 1.0 - pulse(u + shift, 0.25, 0.23, fu) * pulse(z, 0.075, 0.063, fv)
-        vary = (cell_random(np.floor((u + shift) / 0.25), row, 3) - 0.5) * octave_weight(0.25, fn)
-        b_col = wall * (1.0 + 0.35 * vary)[:, None]
-        b_col = _mix(b_col, np.array([0.55, 0.54, 0.50], np.float32), 0.8 * mortar)
-        wall = np.where(brick[:, None], b_col, wall)
-    panel = style == 2
-    if panel.any():
-        seam = 1.0 - pulse(u, 1.8, 1.77, fu) * pulse(z, floor_h.mean() / 2, floor_h.mean() / 2 - 0.03, fv)
-        vary = (cell_random(np.floor(u / 1.8), np.floor(z / 1.5), 5) - 0.5) * octave_weight(1.5, fn)
-        p_col = wall * (1.0 + 0.3 * vary)[:, None] * (1.0 - 0.5 * seam)[:, None]
-        wall = np.where(panel[:, None], p_col, wall)
+        mortar = 1.0 - pulse(ub + shift, 0.25, 0.23, fub) * pulse(zb, 0.075, 0.063, fvb)
+        vary = (cell_random(np.floor((ub + shift) / 0.25), row, 3) - 0.5) * octave_weight(0.25, fn[b])
+        wall[b] = _mix(wall[b] * (1.0 + 0.35 * vary)[:, None], np.array([0.55, 0.54, 0.50], np.float32), 0.8 * mortar)
+    pn = np.flatnonzero(style == 2)
+    if len(pn):  # concrete panels
+        up, zp, half_floor = u[pn], z[pn], floor_h[pn].mean() / 2
+        seam = 1.0 - pulse(up, 1.8, 1.77, fu[pn]) * pulse(zp, half_floor, half_floor - 0.03, fv[pn])
+        vary = (cell_random(np.floor(up / 1.8), np.floor(zp / 1.5), 5) - 0.5) * octave_weight(1.5, fn[pn])
+        wall[pn] = wall[pn] * ((1.0 + 0.3 * vary) * (1.0 - 0.5 * seam))[:, None]
     # Plinth, cornices at every floor and the roof line.
     trim_col = np.clip(base * trim[:, None], 0.02, 0.9)
     floors_above = z - gf_h
@@ -291,9 +291,10 @@ def _building(scene: Scene, f: _Face):
     albedo = _mix(wall, trim_col * 1.1, frame)
     albedo = _mix(albedo, np.array([0.12, 0.08, 0.05], np.float32), door)
     albedo = albedo * (1 - glass_amt[:, None]) + glass_col * glass_amt[:, None]
-    roof = base * 0.35 * (1.0 + 0.5 * fbm2(f.u, f.v, fn, 1.0, 3))[:, None]
     top = f.axis == 2
-    albedo = np.where(top[:, None], roof, albedo)
+    if top.any():
+        t = np.flatnonzero(top)
+        albedo[t] = base[t] * 0.35 * (1.0 + 0.5 * fbm2(f.u[t], f.v[t], fn[t], 1.0, 3))[:, None]
     glass = (exact_win | exact_shop) & ~top
     return albedo, glass
 

@@ -82,14 +82,3 @@ def corridor_clip(height: int = 32, width: int = 64, frames: int = 3) -> Clip:
     images, depths, poses, K = render_corridor(height, width, frames)
     return Clip(images=images, intrinsics=K, poses=poses, depth=depths[0], depth_dense=depths[0],
                 meta={"dataset": "corridor"})
-
-
-def training_clip(height: int = 32, width: int = 64, frames: int = 3) -> Clip:
-    """A SynthDrive clip with dense depth when SynthDrive is available, else the corridor."""
-    try:
-        from deepv2cd.data.synthdrive import SynthDrive
-
-        clip = SynthDrive.split("train", frames=frames, size=(height, width), gt="dense")[0]
-    except (ImportError, AttributeError):
-        return corridor_clip(height, width, frames)
-    return clip

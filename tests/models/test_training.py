@@ -1,10 +1,10 @@
-"""The model can learn: gradients reach every parameter, and a few steps fit one clip."""
+"""The model can learn: gradients reach every parameter, and a few steps fit one SynthDrive clip."""
 
 import torch
 import torch.nn.functional as F
-from corridor_scene import training_clip
 
 from deepv2cd.data import collate
+from deepv2cd.data.synthdrive import SynthDrive
 from deepv2cd.geometry import induced_flow, relative_pose
 from deepv2cd.models import DeepV2cD, ModelConfig, scale_translation
 
@@ -42,15 +42,18 @@ def supervised_loss(out, batch, scale):
 
 
 def _batch(cfg):
-    return collate([training_clip(cfg.height, cfg.width, frames=3)])
+    """One training clip of SynthDrive (dense ground truth, 0 = sky) and its filled depth."""
+    batch = collate([SynthDrive.split("train", frames=3, size=(cfg.height, cfg.width), gt="dense")[0]])
+    assert (batch.depth > 0).float().mean() > 0.5
+    return batch, torch.where(batch.depth > 0, batch.depth, torch.full_like(batch.depth, cfg.max_depth))
 
 
 def test_every_parameter_gets_a_finite_nonzero_gradient():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("cpu").replace(height=32, width=64)
     model = DeepV2cD(cfg).train()
-    batch = _batch(cfg)
-    out = model(batch.images, batch.intrinsics, depth_init=batch.depth)
+    batch, filled = _batch(cfg)
+    out = model(batch.images, batch.intrinsics, depth_init=filled)
     supervised_loss(out, batch, cfg.depth_scale).backward()
     bad = [name for name, p in model.named_parameters()
            if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().max() == 0]
@@ -61,7 +64,7 @@ def test_thirty_steps_on_one_clip_halve_the_depth_error():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("cpu").replace(height=32, width=64)
     model = DeepV2cD(cfg).train()
-    batch = _batch(cfg)
+    batch, filled = _batch(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     valid = batch.depth > 0
 
@@ -70,13 +73,13 @@ def test_thirty_steps_on_one_clip_halve_the_depth_error():
 
     errors = []
     for _ in range(30):
-        out = model(batch.images, batch.intrinsics, depth_init=batch.depth)
+        out = model(batch.images, batch.intrinsics, depth_init=filled)
         errors.append(depth_error(out))
         loss = supervised_loss(out, batch, cfg.depth_scale)
         opt.zero_grad()
         loss.backward()
         opt.step()
     with torch.no_grad():
-        final = depth_error(model(batch.images, batch.intrinsics, depth_init=batch.depth))
+        final = depth_error(model(batch.images, batch.intrinsics, depth_init=filled))
     print(f"\ndepth L1 (m): start {errors[0]:.2f}, after 30 steps {final:.2f}")
     assert final <= 0.5 * errors[0], errors + [final]

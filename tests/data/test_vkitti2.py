@@ -11,8 +11,8 @@ from PIL import Image
 from deepv2cd.cli import main
 from deepv2cd.data import VKITTI2, SynthDrive
 from deepv2cd.data.registry import DataRequest, build_dataset
-from deepv2cd.data.vkitti2 import BBOX_HEADER, EXTRINSIC_HEADER, INTRINSIC_HEADER, split_of, window
-from deepv2cd.geometry import resize_intrinsics
+from deepv2cd.data.vkitti2 import BBOX_HEADER, EXTRINSIC_HEADER, INTRINSIC_HEADER, cover, split_of, window
+from deepv2cd.geometry import crop_intrinsics, resize_intrinsics
 
 SIZE = (48, 160)
 SEED = 5
@@ -94,6 +94,13 @@ def test_resize_follows_intrinsics_and_keeps_depth_values(tree):
     assert set(half.depth_dense.unique().tolist()) <= set(full.depth_dense.unique().tolist())
     assert 0 < (half.depth > 0).sum() <= (full.depth > 0).sum()
     assert set(half.depth[half.depth > 0].tolist()) <= set(full.depth[full.depth > 0].tolist())
+    # A wider target: scale to cover it, cut the surplus rows from the top (no distortion).
+    wide = VKITTI2(tree, split="all", gt="lidar", size=(16, 80))[0]
+    assert wide.images.shape == (5, 3, 16, 80)
+    assert torch.equal(wide.images, half.images[..., 8:, :])
+    assert torch.allclose(wide.intrinsics, crop_intrinsics(half.intrinsics, 8, 0))
+    assert torch.equal(wide.depth_dense, half.depth_dense[8:]) and torch.equal(wide.dynamic, half.dynamic[8:])
+    assert cover((192, 1088), (375, 1242)) == ((329, 1088), 137, 0)
 
 
 def _write_long_sequence(root: Path, n: int = 130, static: int = 20) -> None:

@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from ..geometry import resize_intrinsics
+from ..geometry import crop_intrinsics, resize_intrinsics
 from .clip import Clip
 
 INTRINSIC_HEADER = "frame cameraID K[0,0] K[1,1] K[0,2] K[1,2]"
@@ -225,6 +225,25 @@ def resize_sparse(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return out.reshape(h1, w1)
 
 
+def cover(size: tuple[int, int], native: tuple[int, int]) -> tuple[tuple[int, int], int, int]:
+    """How to bring a ``native`` (H0, W0) image to ``size`` (H, W) without distorting it.
+
+    The image is scaled uniformly until it covers ``size``, then the surplus rows are cut from the
+    top (sky, as the KITTI protocol crops) and the surplus columns evenly from both sides.
+
+    Returns:
+        ``((resized_h, resized_w), top, left)``.
+
+    Example:
+        >>> cover((192, 1088), (375, 1242))
+        ((329, 1088), 137, 0)
+    """
+    (h, w), (h0, w0) = size, native
+    scale = max(h / h0, w / w0)
+    rh, rw = max(h, int(round(h0 * scale))), max(w, int(round(w0 * scale)))
+    return (rh, rw), rh - h, (rw - w) // 2
+
+
 def _resize_nearest(x: torch.Tensor, size) -> torch.Tensor:
     return F.interpolate(x[None, None].float(), size=size, mode="nearest-exact")[0, 0]
 
@@ -269,8 +288,10 @@ class VKITTI2(Dataset):
         gt: ``"dense"`` (the depth PNGs) or ``"lidar"`` (the simulated scan ``deepv2cd synth``
             writes; the real data set has none). ``depth_dense`` always holds the dense map.
         split: ``"all"``, ``"train"`` or ``"test"`` (see :func:`split_of`).
-        size: ``(H, W)`` to resize to (images bilinear with antialiasing, dense depth and masks
-            nearest, sparse depth by moving each point; intrinsics follow); None keeps the native size.
+        size: ``(H, W)`` to bring the frames to: scaled uniformly to cover it, surplus rows cut from
+            the top and columns from both sides (see :func:`cover`; e.g. 375 x 1242 -> 192 x 1088 like
+            the KITTI protocol); images bilinear with antialiasing, dense depth and masks nearest,
+            sparse depth by moving each point; intrinsics follow. None keeps the native size.
         filter_static: drop windows whose cameras all lie within ``min_motion`` of the keyframe's.
         camera: 0 (left) or 1 (right).
         min_motion: metres, see ``filter_static``.
@@ -434,14 +455,16 @@ class VKITTI2(Dataset):
         if self.gt == "lidar":
             sparse = torch.from_numpy(read_lidar(seq.lidar / f"lidar_{k:05d}.png"))
         if self.size is not None and self.size != (h, w):
-            img = F.interpolate(img, size=self.size, mode="bilinear", align_corners=False, antialias=True)
-            img = img.clamp(0, 255)
-            K = resize_intrinsics(K, (h, w), self.size)
-            dense_t = _resize_nearest(dense_t, self.size)
+            (rh, rw), top, left = cover(self.size, (h, w))
+            H, W = self.size
+            img = F.interpolate(img, size=(rh, rw), mode="bilinear", align_corners=False, antialias=True)
+            img = img.clamp(0, 255)[..., top:top + H, left:left + W]
+            K = crop_intrinsics(resize_intrinsics(K, (h, w), (rh, rw)), top, left)
+            dense_t = _resize_nearest(dense_t, (rh, rw))[top:top + H, left:left + W]
             if sparse is not None:
-                sparse = resize_sparse(sparse, self.size)
+                sparse = resize_sparse(sparse, (rh, rw))[top:top + H, left:left + W]
             if dynamic is not None:
-                dynamic = _resize_nearest(dynamic, self.size) > 0.5
+                dynamic = _resize_nearest(dynamic, (rh, rw))[top:top + H, left:left + W] > 0.5
         poses = torch.from_numpy(np.stack([seq.poses[f] for f in ids]).astype(np.float32))
         meta = {"dataset": "vkitti2", "scene": seq.scene, "variation": seq.variation,
                 "sequence": f"{seq.scene}/{seq.variation}", "keyframe": k, "frame_ids": ids, "gt": self.gt,

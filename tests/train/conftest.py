@@ -8,7 +8,7 @@ TINY_MODEL = {"preset": "cpu", "height": 32, "width": 64, "frames": 3}
 
 def tiny_config(tmp_path, stages, **extra) -> str:
     data = {
-        "model": TINY_MODEL,
+        "model": {**TINY_MODEL, **extra.pop("model", {})},
         "seed": 3,
         "checkpoint_every": 2,
         "val_every": 0,

@@ -24,7 +24,11 @@ def test_torchrun_two_processes_hold_identical_weights(tmp_path, make_config):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     a, b = load_file(str(out / "rank0.safetensors")), load_file(str(out / "rank1.safetensors"))
-    for k in a:
+    # parameters are all-reduced every step; batch-norm running statistics are per rank between
+    # steps (DDP broadcasts rank 0's at every forward, and rank 0 writes the checkpoint)
+    params = [k for k in a if "running_" not in k and "num_batches_tracked" not in k]
+    assert len(params) > 100
+    for k in params:
         assert torch.equal(a[k], b[k]), k
     assert (out / "model.safetensors").is_file()
     # the weights moved away from their seeded initialisation: the step was taken on both ranks
@@ -35,4 +39,4 @@ def test_torchrun_two_processes_hold_identical_weights(tmp_path, make_config):
     from deepv2cd.models import DeepV2cD
 
     init = DeepV2cD(cfg.model_config()).state_dict()
-    assert any(not torch.equal(init[k], a[k]) for k in a if a[k].is_floating_point())
+    assert any(not torch.equal(init[k], a[k]) for k in params)

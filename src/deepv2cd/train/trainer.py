@@ -15,6 +15,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -273,10 +274,11 @@ class Trainer:
             for opt in opts.values():
                 opt.zero_grad(set_to_none=True)
             if stage.kind == "motion":
-                result = motion_step(self.net_module, batch, stage, self.config, gen)
+                run_step = partial(_call_motion, batch=batch, stage=stage, config=self.config, gen=gen)
             else:
-                result = joint_step(self.net_module, batch, stage, self.config, gen, step / max(stage.steps, 1),
-                                    self.cache)
+                run_step = partial(_call_joint, batch=batch, stage=stage, config=self.config, gen=gen,
+                                   progress=step / max(stage.steps, 1), cache=self.cache)
+            result = self._forward(run_step)
             bad = not bool(torch.isfinite(result.loss))
             if not bad:
                 result.loss.backward()
@@ -302,7 +304,7 @@ class Trainer:
                 self._log(global_step, stage, result, bad, batch)
                 if bar is not None:
                     rate = n_last / max(time.time() - t_last, 1e-9)
-                    bar.set_postfix(loss=f"{float(result.loss):.4f}", clips_s=f"{rate:.2f}")
+                    bar.set_postfix(loss=f"{float(result.loss.detach()):.4f}", clips_s=f"{rate:.2f}")
                     bar.update(1)
                     if n_last > 50:
                         t_last, n_last = time.time(), 0
@@ -318,16 +320,22 @@ class Trainer:
             bar.close()
         return global_step
 
-    @property
-    def net_module(self):
-        """The model for the step functions: DDP-wrapped when distributed (its methods are the model's)."""
-        return _DDPView(self.net, self.model) if self.info.enabled else self.model
+    def _forward(self, run_step):
+        """Run one step's forward pass and loss; under torchrun, inside DDP's ``forward``.
+
+        DistributedDataParallel expects one ``forward`` per backward; a step calls the motion and
+        the depth network, so the whole step runs as that one ``forward``.
+        """
+        if not self.info.enabled:
+            return run_step(self.model)
+        _, result = self.net(run_step)
+        return result
 
     def _log(self, global_step: int, stage: StageConfig, result, bad: bool, batch) -> None:
         if global_step % self.config.log_every != 0:
             return
         writer = self._writer()
-        writer.add_scalar(f"loss/{stage.name}", float(result.loss), global_step)
+        writer.add_scalar(f"loss/{stage.name}", float(result.loss.detach()), global_step)
         for k, v in result.parts.items():
             writer.add_scalar(f"parts/{k}", v, global_step)
         if result.depth is not None and global_step % (10 * self.config.log_every) == 0:
@@ -390,32 +398,27 @@ class Trainer:
         return self.paths.model
 
 
-class EntryPoints(torch.nn.Module):
-    """A module whose ``forward(entry, ...)`` calls the model's ``motion_only`` or ``depth_only``.
+def _call_motion(model, **kwargs):
+    return motion_step(model, kwargs["batch"], kwargs["stage"], kwargs["config"], kwargs["gen"])
 
-    DistributedDataParallel synchronises the gradients of calls that go through its ``forward``;
-    wrapping this module (which holds the model's parameters) sends both entry points through it.
+
+def _call_joint(model, **kwargs):
+    return joint_step(model, kwargs["batch"], kwargs["stage"], kwargs["config"], kwargs["gen"], kwargs["progress"],
+                      kwargs["cache"])
+
+
+class EntryPoints(torch.nn.Module):
+    """A module whose ``forward(run_step)`` runs ``run_step(model)``: a whole training step's forward.
+
+    Wrapped in DistributedDataParallel (it holds the model's parameters), it makes a step that
+    calls several of the model's entry points one synchronised ``forward``. It returns
+    ``(loss, result)`` so that DDP finds the loss tensor among its outputs.
     """
 
     def __init__(self, model: torch.nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, entry: str, *args, **kwargs):
-        if entry not in ("motion_only", "depth_only"):
-            raise ValueError(f"entry: expected 'motion_only' or 'depth_only', got {entry!r}")
-        return getattr(self.model, entry)(*args, **kwargs)
-
-
-class _DDPView:
-    """The step functions' view of a distributed model: its entry points, through DDP."""
-
-    def __init__(self, ddp: torch.nn.Module, model: torch.nn.Module):
-        self._ddp = ddp
-        self.config = model.config
-
-    def motion_only(self, *args, **kwargs):
-        return self._ddp("motion_only", *args, **kwargs)
-
-    def depth_only(self, *args, **kwargs):
-        return self._ddp("depth_only", *args, **kwargs)
+    def forward(self, run_step):
+        result = run_step(self.model)
+        return result.loss, result

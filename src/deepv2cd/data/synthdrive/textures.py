@@ -87,9 +87,8 @@ class Rays:
 
 
 def _mix(base: np.ndarray, colour, amount: np.ndarray) -> np.ndarray:
-    colour = np.asarray(colour, np.float32)
-    a = amount[:, None].astype(np.float32)
-    return base * (1.0 - a) + colour[None, :] * a if colour.ndim == 1 else base * (1.0 - a) + colour * a
+    """Blend ``[n, 3]`` colours towards ``colour`` (``[3]`` or ``[n, 3]``) by ``amount [n]``."""
+    return base + (np.asarray(colour, np.float32) - base) * amount[:, None].astype(np.float32)
 
 
 def _footprint(dp, axis: np.ndarray, n: int) -> np.ndarray:
@@ -236,7 +235,7 @@ def _building(scene: Scene, f: _Face):
     style, bay, win_w, floor_h, win_h, gf_h, shop, trim, seed = (p[:, k] for k in range(3, 12))
     height = (2 * scene.half[f.prim, 2]).astype(np.float32)
     face_len = np.where(f.axis == 0, 2 * scene.half[f.prim, 1], 2 * scene.half[f.prim, 0]).astype(np.float32)
-    u = f.u + seed * 10.0 * (f.axis == 2)
+    u = f.u
     z = f.v
     fu, fv = f.fu, f.fv
     fn = _iso(fu, fv)

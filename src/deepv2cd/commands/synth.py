@@ -15,9 +15,10 @@ instance and class segmentation, intrinsic.txt / extrinsic.txt / bbox.txt / info
 and the simulated 64-beam lidar as KITTI-style PNGs (uint16, metres * 256) in frames/lidar/.
 `deepv2cd.data.VKITTI2(DIR)` (or --data vkitti2 --root DIR) reads it back. The folder appears only
 when complete."""
-EXAMPLE = """example:
+EXAMPLE = """examples:
   deepv2cd synth --out synth_vk --clips 8 --size 96x320 --preview
-  deepv2cd eval --data vkitti2 --root synth_vk ...   # or: VKITTI2("synth_vk", split="all")"""
+  deepv2cd synth --out synth_vk40 --clips 40 --size 192x1088
+  deepv2cd eval --checkpoint CKPT --data vkitti2 --root synth_vk40   # test split: Scene19, Scene39 (5%)"""
 
 PREVIEW_CLIPS = 4
 

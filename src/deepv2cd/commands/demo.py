@@ -137,7 +137,7 @@ def run(args) -> int:
                       "intrinsics": [round(v, 4) for v in clip.intrinsics.tolist()], "intrinsics_source": "renderer",
                       "names": names},
             "model": model_summary(model, weights, trained),
-            "options": {"frames": n, "stride": None, "keyframe": keyframe,
+            "options": {"frames": n, "stride": "one clip", "keyframe": keyframe,
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": "keyframe",
                         "keep": args.keep},
             "metrics": metrics,

@@ -194,6 +194,17 @@ def test_malformed_text_and_arguments(copy):
         VKITTI2(copy, split="val")
 
 
+def test_synth_stereo_writes_camera_1(tmp_path):
+    out = tmp_path / "st"
+    assert main(["synth", "--out", str(out), "--clips", "1", "--frames", "3", "--size", "24x64", "--stereo",
+                 "--seed", "2"]) == 0
+    left, right = VKITTI2(out, frames=3)[0], VKITTI2(out, frames=3, camera=1)[0]
+    baseline = left.poses[:, 0, 3] - right.poses[:, 0, 3]
+    torch.testing.assert_close(baseline, torch.full((3,), 0.532725), atol=1e-5, rtol=0)
+    assert not torch.equal(left.images, right.images)
+    assert right.dynamic is not None and (right.depth > 0).any()
+
+
 def test_synth_command_bad_input(tree, tmp_path, capsys):
     assert main(["synth", "--out", str(tree), "--clips", "1", "--size", "32x96"]) == 2
     assert "exists" in capsys.readouterr().err

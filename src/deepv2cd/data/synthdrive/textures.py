@@ -128,7 +128,7 @@ def _ground(scene: Scene, P: np.ndarray, rays: Rays | None):
     on_road = on_main | in_cross
 
     tone = (1.0 + 0.9 * fbm2(x, y, fn, 6.0, 3, offset=s) + 0.7 * fbm2(x, y, fn, 1.2, 3, offset=s + 3)
-            + 0.5 * fbm2(x, y, fn, 0.25, 2, offset=s + 6))
+            + 0.5 * fbm2(x, y, fn, 0.25, 2, offset=s + 6) + 0.45 * fbm2(x, y, fn, 0.06, 2, offset=s + 8))
     # Repaired patches: darker rectangles in some 3 m x 8 m cells.
     ci, cj = np.floor(x / 3.0), np.floor(y / 8.0)
     patch = (cell_random(ci, cj, 7) > 0.82) * band(x - ci * 3.0, 0.3, 2.6, fx) * band(y - cj * 8.0, 1.0, 6.5, fy)

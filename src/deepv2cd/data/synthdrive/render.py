@@ -17,7 +17,8 @@ import numpy as np
 from .lidar import simulate_lidar
 from .noise import fbm2
 from .raycast import SKY_ID, PixelGrid, cast, primitive_corners
-from .scene import CAR_BODY, Scene, Track
+from .scene import Scene, Track
+from .shadows import building_shadow, car_shadows
 from .textures import CLASS_ID, Rays, surface
 
 
@@ -92,31 +93,6 @@ def _sky(light, dx, dy, dz, clouds: bool = True) -> np.ndarray:
     return col.astype(np.float32)
 
 
-def _car_shadows(scene: Scene, P: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Contact darkening (ambient) and sun shadow of the cars on ground points ``P [n, 3]``."""
-    ao = np.zeros(len(P), np.float32)
-    shadow = np.zeros(len(P), np.float32)
-    sun = scene.light.sun
-    shift = -sun[:2] / max(sun[2], 0.25) * 0.7
-    x, y = P[:, 0], P[:, 1]
-    for track in scene.tracks:
-        body = next(p for p in track.primitives if scene.material[p] == CAR_BODY)
-        c = scene.center[body, :2] + tau * scene.velocity[body, :2]
-        hl, hw = scene.half[body, 0], scene.half[body, 1]
-        reach = hl + 2.5
-        near = np.flatnonzero((np.abs(x - c[0]) < reach + abs(shift[0])) & (np.abs(y - c[1]) < reach + abs(shift[1])))
-        if len(near) == 0:
-            continue
-        cs, sn = np.cos(scene.yaw[body]), np.sin(scene.yaw[body])
-        for out, off, soft, strength in ((ao, (0.0, 0.0), 0.45, 0.6), (shadow, shift, 0.25, 1.0)):
-            rx, ry = x[near] - c[0] - off[0], y[near] - c[1] - off[1]
-            lx, ly = np.abs(cs * rx + sn * ry) - hl, np.abs(-sn * rx + cs * ry) - hw
-            d = np.hypot(np.maximum(lx, 0), np.maximum(ly, 0))
-            val = strength * np.exp(-(d / soft) ** 2)
-            out[near] = np.maximum(out[near], val.astype(np.float32))
-    return ao, shadow
-
-
 def render_frame(scene: Scene, pose: np.ndarray, tau: float, intrinsics, size: tuple[int, int]) -> dict:
     """Linear radiance and ground truth of one frame.
 
@@ -143,9 +119,10 @@ def render_frame(scene: Scene, pose: np.ndarray, tau: float, intrinsics, size: t
     sky_light = (0.75 + 0.25 * n[:, 2])[:, None]
     ambient = light.ambient[None, :].astype(np.float32) * sky_light
     direct = light.sun_colour[None, :].astype(np.float32) * lambert[:, None]
+    direct *= (1.0 - 0.92 * building_shadow(scene, P))[:, None]
     ground = np.flatnonzero(flat_ids[hit] < -1)
     if len(ground) and scene.tracks:
-        ao, shadow = _car_shadows(scene, P[ground], tau)
+        ao, shadow = car_shadows(scene, P[ground], tau)
         ambient[ground] *= (1.0 - 0.6 * ao)[:, None]
         direct[ground] *= (1.0 - 0.85 * shadow)[:, None]
     radiance = surf.albedo * (ambient + direct)

@@ -125,6 +125,9 @@ class Scene:
     times: np.ndarray  # [T] tau of each frame
     key: int  # temporal index of the keyframe
     hfov_deg: float = HFOV_DEG
+    # Building fronts for sun shadows: "right"/"left" rows [k, 4] (y0, y1, x_face, height) sorted by y0,
+    # "end" row [k, 4] (x0, x1, y_face, height) sorted by x0.
+    walls: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def num_primitives(self) -> int:
@@ -227,8 +230,10 @@ def _sample_light(rng: np.random.Generator) -> Light:
 
 
 def _add_building(b: _Builder, rng, x_face: float, side: int, y0: float, y1: float, height: float,
-                  depth: float = 12.0) -> None:
+                  depth: float = 12.0, walls: list | None = None) -> None:
     """A block whose facade is the plane ``x = x_face``, spanning ``[y0, y1]``; side +1 = right."""
+    if walls is not None:
+        walls.append((y0, y1, x_face, height))
     cx = x_face + side * depth / 2
     col = FACADE_COLOURS[rng.integers(len(FACADE_COLOURS))] * rng.uniform(0.85, 1.15, 3)
     bay = rng.uniform(2.2, 4.0)
@@ -239,8 +244,10 @@ def _add_building(b: _Builder, rng, x_face: float, side: int, y0: float, y1: flo
 
 
 def _add_cross_building(b: _Builder, rng, y_face: float, facing: int, x0: float, x1: float, height: float,
-                        depth: float = 12.0) -> None:
+                        depth: float = 12.0, walls: list | None = None) -> None:
     """A block whose facade is the plane ``y = y_face`` facing ``-y`` (facing=-1) or ``+y``."""
+    if walls is not None:
+        walls.append((x0, x1, y_face, height))
     cy = y_face - facing * depth / 2
     col = FACADE_COLOURS[rng.integers(len(FACADE_COLOURS))] * rng.uniform(0.85, 1.15, 3)
     bay = rng.uniform(2.2, 4.0)
@@ -340,8 +347,11 @@ def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
 
     sides = ((+1, road.curb_right, road.sidewalk_width_right), (-1, road.curb_left, road.sidewalk_width_left))
     cross = road.cross_y
+    rows: dict[int, list] = {+1: [], -1: []}
+    end: list = []
     for side, curb, sw in sides:
         outer = curb + side * sw
+        row = rows[side]
         # Sidewalks (raised slabs), interrupted by the crossing road.
         spans = [(y_back, y_end)]
         if cross is not None:
@@ -363,7 +373,7 @@ def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
             if _blocked(y0, y1, road, sw):
                 corner = cross - road.cross_width / 2 - sw
                 if corner - y0 > 4.0:  # the corner block ends at the crossing road's sidewalk
-                    _add_building(b, rng, outer, side, y0, corner, rng.uniform(5.0, 22.0))
+                    _add_building(b, rng, outer, side, y0, corner, rng.uniform(5.0, 22.0), walls=row)
                 y = cross + road.cross_width / 2 + sw + 0.01
                 continue
             if rng.random() < 0.15:  # an alley
@@ -373,7 +383,7 @@ def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
                 y = y0 + gap
                 continue
             setback = rng.uniform(0.0, 1.5) if rng.random() < 0.5 else 0.0
-            _add_building(b, rng, outer + side * setback, side, y0, y1, rng.uniform(5.0, 22.0))
+            _add_building(b, rng, outer + side * setback, side, y0, y1, rng.uniform(5.0, 22.0), walls=row)
             y = y1
         # Street lights and signs on the sidewalk near the curb.
         y = y_back + rng.uniform(0, 15)
@@ -412,7 +422,7 @@ def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
     x = -70.0
     while x < 70.0:
         w = rng.uniform(8.0, 25.0)
-        _add_cross_building(b, rng, y_end + road.sidewalk_width_right, -1, x, x + w, rng.uniform(6, 24))
+        _add_cross_building(b, rng, y_end + road.sidewalk_width_right, -1, x, x + w, rng.uniform(6, 24), walls=end)
         x += w
     if cross is not None:
         for side in (+1, -1):
@@ -484,6 +494,12 @@ def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
             _add_car(b, rng, tracks, (x0, lane_y), yaw, (v, 0.0, 0.0), True)
 
     kind, material, center, half, yaw, velocity, track, params = b.arrays()
+
+    def table(items):
+        arr = np.array(items, np.float64).reshape(-1, 4)
+        return arr[np.argsort(arr[:, 0], kind="stable")]
+
+    walls = {"right": table(rows[+1]), "left": table(rows[-1]), "end": table(end)}
     return Scene(kind=kind, material=material, center=center, half=half, yaw=yaw, velocity=velocity,
                  track=track, params=params, tracks=tracks, road=road, light=light, poses=poses, times=times,
-                 key=key)
+                 key=key, walls=walls)

@@ -252,14 +252,14 @@ def _building(scene: Scene, f: _Face):
         wall[b] = _mix(wall[b] * (1.0 + 0.35 * vary)[:, None], np.array([0.55, 0.54, 0.50], np.float32), 0.8 * mortar)
     pn = np.flatnonzero(style == 2)
     if len(pn):  # concrete panels
-        up, zp, half_floor = u[pn], z[pn], floor_h[pn].mean() / 2
+        up, zp, half_floor = u[pn], z[pn], floor_h[pn] / 2
         seam = 1.0 - pulse(up, 1.8, 1.77, fu[pn]) * pulse(zp, half_floor, half_floor - 0.03, fv[pn])
         vary = (cell_random(np.floor(up / 1.8), np.floor(zp / 1.5), 5) - 0.5) * octave_weight(1.5, fn[pn])
         wall[pn] = wall[pn] * ((1.0 + 0.3 * vary) * (1.0 - 0.5 * seam))[:, None]
     # Plinth, cornices at every floor and the roof line.
     trim_col = np.clip(base * trim[:, None], 0.02, 0.9)
     floors_above = z - gf_h
-    cornice = pulse(floors_above + 0.15, floor_h.mean(), 0.3, fv) * (z > gf_h - 0.3)
+    cornice = pulse(floors_above + 0.15, floor_h, 0.3, fv) * (z > gf_h - 0.3)
     wall = _mix(wall, trim_col, 0.8 * cornice)
     wall = _mix(wall, base * 0.55, band(z, -1.0, 0.5, fv))
     wall = _mix(wall, trim_col, band(z, height - 0.5, height + 1.0, fv))

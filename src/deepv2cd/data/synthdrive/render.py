@@ -160,7 +160,7 @@ def _expose(radiance: np.ndarray, light, rng: np.random.Generator) -> np.ndarray
     k = np.float32(0.15)
     img[:, 1:-1] = (1 - 2 * k) * img[:, 1:-1] + k * (img[:, :-2] + img[:, 2:])
     img[1:-1] = (1 - 2 * k) * img[1:-1] + k * (img[:-2] + img[2:])
-    img = img + rng.normal(0.0, light.noise, img.shape).astype(np.float32)
+    img = img + np.float32(light.noise) * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.float32)
 
 

@@ -99,9 +99,14 @@ def fbm2(x: np.ndarray, y: np.ndarray, footprint: np.ndarray, wavelength: float,
     for k in range(octaves):
         w = octave_weight(lam, footprint)
         norm += amp
-        if np.any(w > 0):
+        live = np.flatnonzero(w > 0)
+        if len(live) > 0.6 * w.size:
             n = value_noise2(u / lam + offset + 17.3 * k, v / lam - offset + 5.9 * k) - 0.5
             out += (amp * n) * w
+        elif len(live):  # only the nearer pixels resolve this octave: evaluate it there alone
+            off = offset if np.ndim(offset) == 0 else offset[live]
+            n = value_noise2(u[live] / lam + off + 17.3 * k, v[live] / lam - off + 5.9 * k) - 0.5
+            out[live] += (amp * n) * w[live]
         amp *= gain
         lam *= 0.5
         u, v = _ROT_C * u - _ROT_S * v, _ROT_S * u + _ROT_C * v
@@ -116,9 +121,14 @@ def fbm3(x: np.ndarray, y: np.ndarray, z: np.ndarray, footprint: np.ndarray, wav
     for k in range(octaves):
         w = octave_weight(lam, footprint)
         norm += amp
-        if np.any(w > 0):
+        live = np.flatnonzero(w > 0)
+        if len(live) > 0.6 * w.size:
             n = value_noise3(x / lam + offset + 7.1 * k, y / lam + 3.3 * k, z / lam - offset) - 0.5
             out += (amp * n) * w
+        elif len(live):
+            off = offset if np.ndim(offset) == 0 else offset[live]
+            n = value_noise3(x[live] / lam + off + 7.1 * k, y[live] / lam + 3.3 * k, z[live] / lam - off) - 0.5
+            out[live] += (amp * n) * w[live]
         amp *= gain
         lam *= 0.5
     return out / np.float32(norm * 0.5)

@@ -274,22 +274,24 @@ def _building(scene: Scene, f: _Face):
     fw = 0.09
     frame = pulse(us + fw, bay, win_w + 2 * fw, fu) * pulse(zs + fw, floor_h, win_h + 2 * fw, fv) * upper
     frame = np.clip(frame - win, 0, 1)
-    exact_win = (pulse(us, bay, win_w, 1e-4) * pulse(zs, floor_h, win_h, 1e-4) > 0.5) & (z > gf_h) & (z < height - 0.7)
+    exact_win = (np.mod(us, bay) < win_w) & (np.mod(zs, floor_h) < win_h) & (z > gf_h) & (z < height - 0.7)
     # Ground floor: shop windows or doors.
-    shop_win = pulse(u - bay * 0.12, bay, bay * 0.76, fu) * band(z, 0.55, gf_h - 0.6, fv) * (shop > 0.5)
-    exact_shop = (pulse(u - bay * 0.12, bay, bay * 0.76, 1e-4) > 0.5) & (z > 0.55) & (z < gf_h - 0.6) & (shop > 0.5)
-    door = pulse(u - bay * 0.3, 3 * bay, 1.2, fu) * band(z, 0.0, 2.2, fv) * (shop <= 0.5)
-    # Each window pane has its own interior (curtains, lights): a strong, frame-stable cue.
-    cell = cell_random(np.floor(us / bay), np.floor(zs / floor_h), 1) - 0.5
-    cell = 0.5 + cell * octave_weight(bay, fn)
-    interior = _GLASS[None, :] * (0.6 + 1.8 * cell)[:, None]
-    curtains = (cell > 0.78)[:, None] * np.array([0.35, 0.30, 0.22], np.float32)[None, :]
-    glass_col = interior + curtains * 0.6
-    glass_col += (0.04 * fbm2(u, z, fn, 3.0, 2, offset=seed))[:, None]
-    glass_amt = np.clip(win + shop_win, 0, 1)
+    is_shop = shop > 0.5
+    shop_win = pulse(u - bay * 0.12, bay, bay * 0.76, fu) * band(z, 0.55, gf_h - 0.6, fv) * is_shop
+    exact_shop = (np.mod(u - bay * 0.12, bay) < bay * 0.76) & (z > 0.55) & (z < gf_h - 0.6) & is_shop
+    door = pulse(u - bay * 0.3, 3 * bay, 1.2, fu) * band(z, 0.0, 2.2, fv) * ~is_shop
     albedo = _mix(wall, trim_col * 1.1, frame)
     albedo = _mix(albedo, np.array([0.12, 0.08, 0.05], np.float32), door)
-    albedo = albedo * (1 - glass_amt[:, None]) + glass_col * glass_amt[:, None]
+    glass_amt = np.clip(win + shop_win, 0, 1)
+    g = np.flatnonzero(glass_amt > 0)
+    if len(g):
+        # Each window pane has its own interior (curtains, lights): a strong, frame-stable cue.
+        cell = cell_random(np.floor(us[g] / bay[g]), np.floor(zs[g] / floor_h[g]), 1) - 0.5
+        cell = 0.5 + cell * octave_weight(bay[g], fn[g])
+        glass_col = _GLASS[None, :] * (0.6 + 1.8 * cell)[:, None]
+        glass_col += (cell > 0.78)[:, None] * np.array([0.21, 0.18, 0.13], np.float32)[None, :]  # curtains
+        glass_col += (0.04 * fbm2(u[g], z[g], fn[g], 3.0, 2, offset=seed[g]))[:, None]
+        albedo[g] = _mix(albedo[g], glass_col, glass_amt[g])
     top = f.axis == 2
     if top.any():
         t = np.flatnonzero(top)

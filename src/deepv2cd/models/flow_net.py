@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
+from .layers import he_init
 
 
 def _crop_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
@@ -53,6 +54,10 @@ class ResidualFlowNet(nn.Module):
         self.fuse_last = nn.Conv2d(dims[0], dims[0], 3, padding=1)
         self.flow = nn.Conv2d(dims[0], 2, 3, padding=1)
         self.weight = nn.Conv2d(dims[0], 2, 3, padding=1)
+        he_init(self)
+        # the heads start small: residual flow near 0 and confidences near 0.5
+        for head in (self.flow, self.weight):
+            nn.init.normal_(head.weight, std=1e-3)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         size = x.shape[-2:]

@@ -238,3 +238,18 @@ class Stem(nn.Module):
 def count_parameters(module: nn.Module) -> int:
     """Number of trainable parameters."""
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
+
+def he_init(module: nn.Module) -> None:
+    """He (Kaiming) normal initialisation of every conv in ``module``, zero biases.
+
+    The pose-initialisation CNN and the residual-flow U-Net are plain ReLU stacks without
+    normalisation, 10 to 20 layers deep; with PyTorch's default initialisation their activations
+    (and gradients) shrink layer after layer and the networks barely train at first. He
+    initialisation keeps the activation variance constant through ReLU layers.
+    """
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Conv3d)):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)

@@ -16,6 +16,7 @@ from torch import nn
 
 from ..geometry import se3_exp
 from .config import ModelConfig
+from .layers import he_init
 
 
 def _conv(cin: int, cout: int, kernel: tuple[int, int], stride: int = 1) -> nn.Conv2d:
@@ -51,6 +52,9 @@ class PoseRegressor(nn.Module):
         self.fc = nn.Conv2d(cin, cfg.pose_fc_dim, self.grid)
         self.out = nn.Conv2d(cfg.pose_fc_dim, 6, 1)
         self.scale = cfg.pose_scale
+        he_init(self)
+        # the last layer starts near zero: the first initial poses are close to the identity
+        nn.init.normal_(self.out.weight, std=1e-3)
 
     def tangents(self, images: torch.Tensor) -> torch.Tensor:
         """``[B, N-1, 6]`` tangent vectors ``xi_j`` of frames 1..N-1 relative to the keyframe."""

@@ -1,17 +1,20 @@
-# The shipped checkpoint: cpu preset on SynthDrive, dense supervision then simulated lidar
-# (the paper's "K + VK" sequential training, DeepV2cD*). About an hour on 2 CPU cores.
+# The shipped checkpoint: cpu preset on SynthDrive, dense supervision first, then the simulated
+# lidar (the paper's sequential "K + VK" training of DeepV2cD*), sized for 2 CPU cores and about an
+# hour. Adam instead of the paper's RMSProp: with a few thousand steps it reaches a usable model;
+# configs/paper-vkitti2-kitti.yaml keeps the paper's RMSProp schedule.
 model: {preset: cpu}
 seed: 0
-optimizer: rmsprop
+optimizer: adam
 grad_clip: 1.0
-checkpoint_every: 200
+checkpoint_every: 100
 val_every: 500
 val_clips: 16
 log_every: 20
-threads: 2
+threads: 1
 stages:
-  - {name: motion, kind: motion, data: synthdrive, steps: 400, batch_size: 2, lr_motion: 1.0e-4}
-  - {name: dense, kind: joint, data: synthdrive, train_clips: 4000, steps: 3000, batch_size: 2,
-     lr_depth: 1.0e-3, lr_motion: 1.0e-4, gt_pose_fraction: 0.1}
-  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 4000, steps: 1000, batch_size: 2,
+  - {name: motion, kind: motion, data: synthdrive, train_clips: 1000, steps: 500, batch_size: 2,
+     lr_motion: 3.0e-4}
+  - {name: dense, kind: joint, data: synthdrive, train_clips: 1000, steps: 2000, batch_size: 2,
+     lr_depth: 1.0e-3, lr_motion: 1.0e-4, gt_pose_fraction: 0.25}
+  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 600, batch_size: 2,
      lr_depth: 2.0e-4, lr_motion: 2.0e-5, gt_pose_fraction: 0.0, gt_depth_start: 0.5}

@@ -7,14 +7,14 @@ seed: 0
 optimizer: adam
 grad_clip: 1.0
 checkpoint_every: 100
-val_every: 500
+val_every: 400
 val_clips: 16
 log_every: 20
 threads: 1
 stages:
-  - {name: motion, kind: motion, data: synthdrive, train_clips: 1000, steps: 500, batch_size: 2,
+  - {name: motion, kind: motion, data: synthdrive, train_clips: 1000, steps: 400, batch_size: 2,
      lr_motion: 3.0e-4}
-  - {name: dense, kind: joint, data: synthdrive, train_clips: 1000, steps: 2000, batch_size: 2,
+  - {name: dense, kind: joint, data: synthdrive, train_clips: 1000, steps: 1500, batch_size: 2,
      lr_depth: 1.0e-3, lr_motion: 1.0e-4, gt_pose_fraction: 0.25}
-  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 600, batch_size: 2,
+  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 400, batch_size: 2,
      lr_depth: 2.0e-4, lr_motion: 2.0e-5, gt_pose_fraction: 0.0, gt_depth_start: 0.5}

@@ -1,0 +1,37 @@
+"""``make bench``: every benchmark of the project, one after the other.
+
+Each script prints its own table and writes its JSON under ``benchmarks/results/`` (or beside
+itself). The model benchmark runs the paper preset at 192 x 1088 on the CPU and takes minutes.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+BENCHMARKS = [
+    ("SynthDrive rendering", ["bench_synthdrive.py"]),
+    ("model speed, memory and FLOPs", ["bench_model.py"]),
+    ("accuracy: DeepV2cD vs DeepV2D on the SynthDrive test split", ["uncertainty_comparison.py"]),
+    ("real clips: photometric consistency and camera motion", ["real_clips.py"]),
+]
+
+
+def main() -> int:
+    failed = []
+    for title, (script, *args) in BENCHMARKS:
+        print(f"\n=== {title} ({script}) ===", flush=True)
+        code = subprocess.call([sys.executable, str(HERE / script), *args], cwd=ROOT)
+        if code != 0:
+            failed.append(script)
+    if failed:
+        print(f"\nfailed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

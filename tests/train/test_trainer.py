@@ -129,3 +129,20 @@ def test_cli_reports_bad_config_in_one_line(tmp_path, make_config):
     assert out.returncode == 2
     assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of ('motion', 'joint'), "
                                   "got 'dance'")
+
+
+def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config):
+    from deepv2cd.models import DeepV2cD
+    from deepv2cd.train.state import export_latest
+
+    cfg = load_config(make_config([{**MOTION, "steps": 4}]))
+    trainer = Trainer(cfg, tmp_path / "run", show_progress=False, stop_after=2)
+    assert trainer.run() is None
+    assert not (tmp_path / "run" / "model.safetensors").exists()
+    path = export_latest(tmp_path / "run", tmp_path / "exported")
+    model = DeepV2cD.from_pretrained(path)
+    assert model.training_record["steps"] == 2 and model.training_record["stopped_early"]
+    ours = trainer.model.state_dict()
+    assert all(torch.equal(v, ours[k]) for k, v in model.state_dict().items())
+    with pytest.raises(FileNotFoundError, match="no run with a checkpoint"):
+        export_latest(tmp_path / "nothing", tmp_path / "x")

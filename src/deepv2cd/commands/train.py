@@ -15,16 +15,20 @@ EXAMPLE = """examples:
   deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/cpu
   deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/cpu --resume
   deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/quick --set stages.1.steps=50
+  deepv2cd train --out runs/cpu --export-latest runs/cpu/model-latest
   torchrun --nproc_per_node 4 -m deepv2cd train --config configs/paper-vkitti2-kitti.yaml --out runs/paper"""
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--config", required=True, help="YAML file with the run's settings")
+    parser.add_argument("--config", help="YAML file with the run's settings")
     parser.add_argument("--out", default=None, help="run folder (default: runs/<config name>)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override one setting, e.g. --set stages.0.steps=100 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--export-latest", metavar="PATH", default=None,
+                        help="write the model of the latest checkpoint of the run in --out to PATH and exit "
+                             "(for a run stopped before its end)")
 
 
 def run(args) -> int:
@@ -32,6 +36,16 @@ def run(args) -> int:
 
     from ..train import Trainer, load_config
 
+    if args.export_latest:
+        if not args.out:
+            raise ValueError("--export-latest: name the run folder with --out")
+        from ..train.state import export_latest
+
+        path = export_latest(args.out, args.export_latest)
+        print(f"model of {args.out}'s latest checkpoint written to {path}.safetensors (+ .json)")
+        return 0
+    if not args.config:
+        raise ValueError("--config: a training run needs a configuration file")
     config = load_config(args.config, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
     command = "deepv2cd " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -250,6 +250,13 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
                 node = node.setdefault(part, {})
 
 
+def load_config_dict(data: dict[str, Any]) -> TrainConfig:
+    """A validated :class:`TrainConfig` from a plain dict (e.g. a run's ``run.json``)."""
+    config = _build(TrainConfig, data, "")
+    config.validate()
+    return config
+
+
 def load_config(path: str | Path | None, overrides: list[str] | None = None) -> TrainConfig:
     """Read a YAML config, apply ``--set`` overrides, validate.
 

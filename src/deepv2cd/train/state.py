@@ -162,3 +162,45 @@ def load_training_state(
     if restore_random:
         set_random_states(tensors, meta["random"])
     return meta["info"]
+
+
+def export_latest(run_dir: str | os.PathLike, path: str | os.PathLike, record: dict[str, Any] | None = None) -> Path:
+    """Write the model of a run's latest checkpoint as a checkpoint ``model.save`` would write.
+
+    For a run stopped before its end (Ctrl-C, a time budget): the weights are those of the last
+    checkpoint, and the training record says how far the run got.
+
+    Args:
+        run_dir: the run folder (holds ``run.json`` and ``checkpoints/``).
+        path: the model checkpoint to write (without suffix).
+        record: extra entries for the training record.
+
+    Returns:
+        ``path``.
+    """
+    from ..models import DeepV2cD
+    from .config import load_config_dict
+
+    run_dir = Path(run_dir)
+    stem = latest_state(run_dir / "checkpoints")
+    run_file = run_dir / "run.json"
+    if stem is None or not run_file.is_file():
+        raise FileNotFoundError(f"{run_dir}: no run with a checkpoint to export")
+    run = json.loads(run_file.read_text())
+    config = load_config_dict(run["config"])
+    model = DeepV2cD(config.model_config())
+    info = load_training_state(stem, model, {}, restore_random=False)
+    full = {
+        "config": run["config"],
+        "command": run.get("command", ""),
+        "steps": info["global_step"],
+        "stopped_early": True,
+        "wall_time_s": round(info.get("elapsed_s", 0.0), 1),
+        "skipped_steps": info.get("skipped_steps", 0),
+        "validation": info.get("history", []),
+        "final_validation": info["history"][-1] if info.get("history") else None,
+        "torch": torch.__version__,
+        **(record or {}),
+    }
+    model.save(path, record=full)
+    return Path(path)

@@ -81,3 +81,20 @@ def test_confidence_zero_keeps_the_poses(scene):
     with torch.no_grad():
         out = model.motion_only(images[None], depths[None, 0], init, K[None], flow_override=no_confidence)
     assert torch.allclose(out.poses_in_metres(out.motion[0].final_poses), init, atol=1e-5)
+
+
+def test_pose_perturbation_moves_every_frame_but_the_keyframe(scene):
+    model, images, depths, poses, K = scene
+    delta = torch.tensor([[[0.3, 0.1, 0.2, 0.01, 0.02, 0.03]] * N])  # internal unit, keyframe's ignored
+
+    def frozen(update, coords, valid):  # zero confidence: the updates keep the poses
+        return torch.zeros_like(coords), torch.full_like(coords, -60.0)
+
+    with torch.no_grad():
+        out = model.motion_only(images[None], depths[None, 0], poses[None], K[None], pose_perturbation=delta,
+                                flow_override=frozen)
+    s = model.config.depth_scale
+    expected = scale_translation(se3_exp(delta[0, 1:]) @ scale_translation(poses[1:], s), 1 / s)
+    got = out.poses_in_metres(out.motion[0].poses[0])[0]
+    assert torch.allclose(got[0], poses[0], atol=1e-6)
+    assert torch.allclose(got[1:], expected, atol=1e-5)

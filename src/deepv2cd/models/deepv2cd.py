@@ -139,7 +139,8 @@ class DeepV2cD(nn.Module):
             d = self.depth(images, d_poses, intrinsics)
             out.motion.append(m)
             out.depth.append(d)
-            depth = self._all_frame_depths(images, d_poses, intrinsics, d) if global_mode else d.depth
+            if it + 1 < iterations:  # the next motion call's depth (every frame's in global mode)
+                depth = self._all_frame_depths(images, d_poses, intrinsics, d) if global_mode else d.depth
         return out
 
     def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput) -> torch.Tensor:

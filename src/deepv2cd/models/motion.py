@@ -135,7 +135,7 @@ class MotionNetwork(nn.Module):
         if perturbation is not None:
             check_shape("perturbation", perturbation, [B, N, 6])
             keep_key = torch.ones(N, 1, dtype=x.dtype, device=x.device)
-            keep_key[0] = 0.0 if mode == "keyframe" else 1.0
+            keep_key[0] = 0.0  # the keyframe (the gauge of both modes) stays where it is
             poses = se3_exp(perturbation.to(x.dtype) * keep_key) @ poses
 
         feats = self.encoder(x.reshape(B * N, 3, H, W))

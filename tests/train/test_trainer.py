@@ -146,3 +146,10 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
     assert all(torch.equal(v, ours[k]) for k, v in model.state_dict().items())
     with pytest.raises(FileNotFoundError, match="no run with a checkpoint"):
         export_latest(tmp_path / "nothing", tmp_path / "x")
+    # a new run can start from those weights (sequential data sets as separate runs)
+    follow = load_config(make_config([{**JOINT, "steps": 1}], init=str(path)))
+    start = Trainer(follow, tmp_path / "follow", show_progress=False).model.state_dict()
+    assert all(torch.equal(v, start[k]) for k, v in model.state_dict().items())
+    other = load_config(make_config([{**JOINT, "steps": 1}], init=str(path), model={"frames": 4}))
+    with pytest.raises(ValueError, match="another model configuration"):
+        Trainer(other, tmp_path / "other", show_progress=False)

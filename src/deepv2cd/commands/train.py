@@ -26,6 +26,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override one setting, e.g. --set stages.0.steps=100 (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--stop-after", type=int, default=None, metavar="STEP",
+                        help="checkpoint and stop after this global step (continue later with --resume)")
     parser.add_argument("--export-latest", metavar="PATH", default=None,
                         help="write the model of the latest checkpoint of the run in --out to PATH and exit "
                              "(for a run stopped before its end)")
@@ -50,7 +52,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
     command = "deepv2cd " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     model_path = Trainer(config, out, resume=args.resume, command=command,
-                         show_progress=not args.no_progress).run()
+                         show_progress=not args.no_progress, stop_after=args.stop_after).run()
     if model_path is not None:
         print(f"model written to {model_path}.safetensors (+ .json)")
     return 0

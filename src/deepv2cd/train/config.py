@@ -119,6 +119,9 @@ class TrainConfig:
         num_workers: data-loading worker processes.
         threads: torch intra-op threads on CPU (0 = torch's default).
         deterministic: ``torch.use_deterministic_algorithms``.
+        init: a model checkpoint (``model.save`` files) whose weights the run starts from, e.g. a
+            previous run's model when sequential data sets are trained as separate runs; its model
+            configuration must equal this run's.
     """
 
     model: dict[str, Any] = field(default_factory=lambda: {"preset": "cpu"})
@@ -136,6 +139,7 @@ class TrainConfig:
     num_workers: int = 0
     threads: int = 0
     deterministic: bool = False
+    init: str | None = None
 
     def validate(self) -> None:
         if not self.stages:

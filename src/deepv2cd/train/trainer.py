@@ -158,7 +158,7 @@ class Trainer:
         self.resume = resume
         self.command = command
         self.show_progress = show_progress
-        self.stop_after = stop_after  # stop (with a checkpoint) after this global step: tests use it
+        self.stop_after = stop_after  # checkpoint and stop after this global step (--stop-after)
         self.info = D.setup(config.device)
         if config.threads > 0 and self.info.device.type == "cpu":
             torch.set_num_threads(config.threads)
@@ -169,7 +169,13 @@ class Trainer:
             prepare_out_dir(self.paths.out, config, resume)
         D.barrier(self.info)
         self.model_config = config.model_config()
-        self.model = DeepV2cD(self.model_config).to(self.info.device)
+        self.model = DeepV2cD(self.model_config)
+        if config.init:
+            start = DeepV2cD.from_pretrained(config.init)
+            if start.config != self.model_config:
+                raise ValueError(f"init: {config.init} has another model configuration than this run's model")
+            self.model.load_state_dict(start.state_dict())
+        self.model = self.model.to(self.info.device)
         self.net = D.wrap(EntryPoints(self.model), self.info)
         self.cache = PredictionCache(self.paths.cache)
         self.writer = None

@@ -1,0 +1,14 @@
+# Second half of the shipped checkpoint's training: the simulated lidar ("K") after the dense
+# SynthDrive run ("VK"), started from that run's model (set init with --set init=PATH).
+model: {preset: cpu}
+seed: 1
+optimizer: adam
+grad_clip: 1.0
+checkpoint_every: 100
+val_every: 200
+val_clips: 16
+log_every: 20
+threads: 2
+stages:
+  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 300, batch_size: 2,
+     lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.8, gt_pose_fraction: 0.0, gt_depth_start: 0.5}

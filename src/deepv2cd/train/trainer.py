@@ -126,7 +126,10 @@ def prepare_out_dir(out: Path, config: TrainConfig, resume: bool) -> None:
     if resume:
         if not paths.run_file.is_file() or latest_state(paths.checkpoints) is None:
             raise ValueError(f"--resume: {out} holds no run to resume (no {RUN_FILE} or checkpoint)")
-        saved = json.loads(paths.run_file.read_text())["config"]
+        from .config import load_config_dict
+
+        # settings added to the code since the run started take their defaults
+        saved = load_config_dict(json.loads(paths.run_file.read_text())["config"]).to_dict()
         if saved != config.to_dict():
             diff = sorted(k for k in set(saved) | set(config.to_dict()) if saved.get(k) != config.to_dict().get(k))
             raise ValueError(f"--resume: the configuration differs from the run in {out} (settings: {', '.join(diff)})")

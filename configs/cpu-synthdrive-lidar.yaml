@@ -8,7 +8,7 @@ checkpoint_every: 100
 val_every: 200
 val_clips: 16
 log_every: 20
-threads: 2
+threads: 1
 stages:
-  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 300, batch_size: 2,
+  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 400, batch_size: 2,
      lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.8, gt_pose_fraction: 0.0, gt_depth_start: 0.5}

@@ -11,6 +11,8 @@ from ..data.clip import collate
 def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
     """Median-scaled depth metrics and the AUSE (abs rel) of sigma and entropy on ``dataset``.
 
+    The ground truth is the dense map when clips carry one (``depth_dense``), else ``depth``.
+
     The protocol is the SynthDrive one of :mod:`deepv2cd.eval` (per-image median scaling, depth
     capped to the model's range); it is the same code that ``deepv2cd eval`` runs.
     """
@@ -26,7 +28,9 @@ def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
         preds.append(pred.depth.cpu())
         entropies.append(pred.entropy.cpu())
         sigmas.append(None if pred.sigma is None else pred.sigma.cpu())
-        gts.append(batch.depth)
+        # dense ground truth where the data set has it (a lidar-supervised stage is still judged
+        # on every pixel), else the supervision itself
+        gts.append(batch.depth if batch.depth_dense is None else batch.depth_dense)
     model.train(was_training)
     pred = torch.cat(preds)
     gt = torch.cat(gts)

@@ -36,7 +36,7 @@ def run(path: str, limit: int | None) -> dict:
         "uncertainty_head": cfg.uncertainty_head,
         "depth": results["depth"],
         "regions": results.get("regions"),
-        "ause_abs_rel": {k: v["abs_rel"]["ause"] for k, v in results["sparsification"].items()},
+        "ause_abs_rel": {k: v["abs_rel"]["ause"] for k, v in results["sparsification"].items() if isinstance(v, dict)},
         "filtered_80": results.get("filtered", {}).get("80"),
         "poses": results.get("poses"),
         "count": results["count"],

@@ -118,26 +118,10 @@ def _read_table(path: Path, header: str, columns: int) -> list[list[str]]:
     return rows
 
 
-def read_extrinsics(path: Path, camera: int = 0) -> dict[int, np.ndarray]:
-    """``extrinsic.txt``: frame id -> ``[4, 4]`` world-to-camera (float64) of one camera."""
+def _read_camera_rows(path: Path, header: str, columns: int, camera: int) -> dict[int, np.ndarray]:
+    """Rows ``frame cameraID v1 v2 ...`` of one camera: frame id -> the values (float64)."""
     out = {}
-    for n, parts in enumerate(_read_table(path, EXTRINSIC_HEADER, 18), start=2):
-        try:
-            frame, cam = int(parts[0]), int(parts[1])
-            values = np.array([float(v) for v in parts[2:]], np.float64).reshape(4, 4)
-        except ValueError:
-            raise ValueError(f"{path}, row {n}: not a number") from None
-        if cam == camera:
-            out[frame] = values
-    if not out:
-        raise ValueError(f"{path}: no rows for camera {camera}")
-    return out
-
-
-def read_intrinsics(path: Path, camera: int = 0) -> dict[int, np.ndarray]:
-    """``intrinsic.txt``: frame id -> ``[fx, fy, cx, cy]`` (float64) of one camera."""
-    out = {}
-    for n, parts in enumerate(_read_table(path, INTRINSIC_HEADER, 6), start=2):
+    for n, parts in enumerate(_read_table(path, header, columns), start=2):
         try:
             frame, cam = int(parts[0]), int(parts[1])
             values = np.array([float(v) for v in parts[2:]], np.float64)
@@ -148,6 +132,16 @@ def read_intrinsics(path: Path, camera: int = 0) -> dict[int, np.ndarray]:
     if not out:
         raise ValueError(f"{path}: no rows for camera {camera}")
     return out
+
+
+def read_extrinsics(path: Path, camera: int = 0) -> dict[int, np.ndarray]:
+    """``extrinsic.txt``: frame id -> ``[4, 4]`` world-to-camera (float64) of one camera."""
+    return {f: v.reshape(4, 4) for f, v in _read_camera_rows(path, EXTRINSIC_HEADER, 18, camera).items()}
+
+
+def read_intrinsics(path: Path, camera: int = 0) -> dict[int, np.ndarray]:
+    """``intrinsic.txt``: frame id -> ``[fx, fy, cx, cy]`` (float64) of one camera."""
+    return _read_camera_rows(path, INTRINSIC_HEADER, 6, camera)
 
 
 def read_moving(path: Path, camera: int = 0) -> dict[int, set[int]]:

@@ -92,6 +92,29 @@ def test_flow_loss_of_a_pure_x_translation():
     assert L.flow_loss(pred, gt, depth, K, ii, jj).item() == pytest.approx(100 / 2)  # clipped
 
 
+def test_target_loss_of_a_pure_x_translation():
+    # the true target of an x translation t is the pixel shifted by fx * t / Z along u
+    B, H, W = 1, 6, 8
+    K = torch.tensor([[10.0, 10.0, 3.5, 2.5]])
+    depth = torch.full((B, H, W), 5.0)
+    gt = torch.eye(4).repeat(B, 2, 1, 1)
+    gt[0, 1, 0, 3] = 0.5
+    ii, jj = frame_graph(2)
+    v, u = torch.meshgrid(torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32), indexing="ij")
+    grid = torch.stack([u, v], dim=-1)[None, None]  # [1, 1, H, W, 2]
+    # targets that stay at the pixel: off by 10 * 0.5 / 5 = 1 px in u, 0 in v
+    assert L.target_loss(grid, gt, depth, K, ii, jj).item() == pytest.approx(1.0 / 2)
+    exact = grid + torch.tensor([1.0, 0.0])
+    assert L.target_loss(exact, gt, depth, K, ii, jj).item() == pytest.approx(0.0, abs=1e-6)
+    assert L.target_loss(grid + 1000.0, gt, depth, K, ii, jj).item() == pytest.approx(100.0)  # clipped
+    # pixels without depth do not count
+    holes = depth.clone()
+    holes[:, :3] = 0
+    off = exact.clone()
+    off[:, :, :3] += 7.0
+    assert L.target_loss(off, gt, holes, K, ii, jj).item() == pytest.approx(0.0, abs=1e-6)
+
+
 def test_se3_loss_hand_value():
     gt = torch.eye(4).repeat(1, 2, 1, 1)
     pred = gt.clone()

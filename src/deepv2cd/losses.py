@@ -191,6 +191,43 @@ def flow_loss(
     return total / count.clamp_min(1.0)
 
 
+def target_loss(
+    targets: torch.Tensor,
+    poses_gt: torch.Tensor,
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    ii: torch.Tensor,
+    jj: torch.Tensor,
+    max_error: float = MAX_FLOW_ERROR,
+) -> torch.Tensor:
+    """Direct supervision of the Gauss-Newton targets: mean clipped L1 to the true reprojection.
+
+    ``L_flow`` reaches the residual-flow network only through the Gauss-Newton solve, where the pose
+    initialisation can absorb most of it; on a budget of a few thousand steps the network then
+    learns almost no correction. This term (not in the paper; weight ``LossWeights.target``, 0 by
+    default) compares each target ``x_ij + R`` with where the pixel truly lands,
+    ``Psi(g*_ij, Z*)``, as optical-flow networks are trained.
+
+    Args:
+        targets: ``[B, E, h, w, 2]`` targets of one update (pixels of the 1/4 resolution).
+        poses_gt: ``[B, N, 4, 4]`` world-to-camera ground truth.
+        depth: ``[B, h, w]`` ground-truth (filled) keyframe depth at that resolution.
+        intrinsics: ``[B, 4]`` at that resolution.
+        ii, jj: ``[E]`` edges.
+    """
+    from .geometry import reproject
+
+    check_shape("targets", targets, [poses_gt.shape[0], len(ii), depth.shape[-2], depth.shape[-1], 2])
+    total, count = depth.new_zeros(()), depth.new_zeros(())
+    for e, (i, j) in enumerate(zip(ii.tolist(), jj.tolist())):
+        true, ok = reproject(depth, relative_pose(poses_gt[:, i], poses_gt[:, j]), intrinsics, return_valid=True)
+        valid = ok & (depth > 0)
+        err = (targets[:, e] - true).abs().clamp_max(max_error).sum(-1)
+        total = total + (err * valid).sum()
+        count = count + 2 * valid.sum()
+    return total / count.clamp_min(1.0)
+
+
 def _in_front(depth: torch.Tensor, T: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     from .geometry import backproject, transform_points
 
@@ -324,6 +361,7 @@ class LossWeights:
     se3: float = 1.0
     residual: float = 0.01
     confidence: float = 0.01
+    target: float = 0.0  # direct target supervision (``target_loss``), not in the paper
     gamma: float = 0.5
     focal_delta: float = 2.0
     focal_form: str = "acfnet"
@@ -436,7 +474,14 @@ def motion_supervised_loss(
     conf = (sum(confidence_regularizer(lg) for lg in logit_terms) / len(logit_terms)
             if logit_terms else depth_low.new_zeros(()))
     total = weights.flow * flow + weights.residual * resid + weights.confidence * conf
-    return total, {"flow": _scalar(flow), "residual": _scalar(resid), "confidence": _scalar(conf)}
+    parts = {"flow": _scalar(flow), "residual": _scalar(resid), "confidence": _scalar(conf)}
+    if weights.target > 0:
+        target_terms = [target_loss(t, poses_gt, depth_low, out.intrinsics, out.ii, out.jj)
+                        for out in outputs for t in out.targets]
+        target = sum(target_terms) / len(target_terms)
+        total = total + weights.target * target
+        parts["target"] = _scalar(target)
+    return total, parts
 
 
 def semi_supervised_loss(

@@ -4,7 +4,17 @@ import math
 
 import torch
 
-from deepv2cd.geometry import backproject, pixel_grid, relative_pose, se3_exp, se3_inverse, warp
+from deepv2cd.geometry import (
+    backproject,
+    pixel_grid,
+    relative_pose,
+    rotate_view,
+    rotation_homography,
+    se3_exp,
+    se3_inverse,
+    so3_exp,
+    warp,
+)
 
 H, W = 48, 64
 K = torch.tensor([[60.0, 60.0, 31.5, 23.5]], dtype=torch.float64)
@@ -69,3 +79,34 @@ def test_validity_mask_excludes_outside_and_bad_depth():
     assert torch.equal(valid[0], expected)
     assert torch.isfinite(out).all() and (out[0, 0][~valid[0]] == 0).all()
     assert math.isclose(out[0, 0, 5, 3].item(), image[0, 0, 5, 13].item(), rel_tol=1e-5)
+
+
+def test_rotate_view_equals_rendering_the_turned_camera():
+    # a camera turned about its centre: rendering the plane from [R | 0] g must equal the homography
+    # of the image from g (kornia's warp_perspective), independent of the plane's depth
+    g = se3_exp(torch.tensor([0.1, -0.05, 0.3, 0.01, 0.02, -0.01], dtype=torch.float64))
+    R = so3_exp(torch.tensor([0.03, -0.04, 0.05], dtype=torch.float64))
+    lift = torch.eye(4, dtype=torch.float64)
+    lift[:3, :3] = R
+    image, _ = _render(g)
+    turned, _ = _render(lift @ g)
+    out = rotate_view(image, K.float(), R[None].float())
+    # interior pixels whose source lies well inside the old view
+    uv = pixel_grid(H, W, torch.float64).reshape(-1, 2)
+    hom = torch.linalg.inv(rotation_homography(K[0], R)) @ torch.cat([uv, torch.ones(len(uv), 1, dtype=uv.dtype)], 1).T
+    src = (hom[:2] / hom[2]).T.reshape(H, W, 2)
+    inside = (src[..., 0] > 1) & (src[..., 0] < W - 2) & (src[..., 1] > 1) & (src[..., 1] < H - 2)
+    assert inside.float().mean() > 0.7
+    err = (out[0, 0] - turned[0, 0]).abs()[inside]
+    assert err.mean() < 1.0 and err.max() < 6.0  # bilinear resampling of a smooth texture
+    # and the identity of no rotation, for a turn of the same size the error is large
+    assert (image[0, 0] - turned[0, 0]).abs()[inside].mean() > 10 * err.mean()
+
+
+def test_rotation_homography_moves_a_pixel_along_the_turned_ray():
+    R = so3_exp(torch.tensor([0.0, 0.1, 0.0], dtype=torch.float64))  # yaw: the view turns about y
+    Hm = rotation_homography(K[0], R)
+    fx, cx = K[0, 0].item(), K[0, 2].item()
+    p = Hm @ torch.tensor([cx, 20.0, 1.0], dtype=torch.float64)
+    # the centre column's ray (0, ., 1) becomes R (0, ., 1): u' = cx + fx tan(0.1)
+    assert abs(p[0] / p[2] - (cx + fx * math.tan(0.1))) < 1e-9

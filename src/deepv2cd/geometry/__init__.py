@@ -11,10 +11,12 @@ from .camera import (
     flip_intrinsics,
     flip_poses,
     induced_flow,
+    intrinsics_matrix,
     pixel_grid,
     project,
     reproject,
     resize_intrinsics,
+    rotation_homography,
     scale_intrinsics,
     transform_points,
 )
@@ -31,12 +33,12 @@ from .se3 import (
     so3_log,
 )
 from .solver import frame_graph, gauss_newton_step, pose_update, projection_jacobian
-from .warp import sample, warp
+from .warp import rotate_view, sample, warp
 
 __all__ = [
-    "backproject", "crop_intrinsics", "flip_intrinsics", "flip_poses", "induced_flow", "pixel_grid",
-    "project", "reproject", "resize_intrinsics", "scale_intrinsics", "transform_points",
+    "backproject", "crop_intrinsics", "flip_intrinsics", "flip_poses", "induced_flow", "intrinsics_matrix", "pixel_grid",
+    "project", "reproject", "resize_intrinsics", "rotation_homography", "scale_intrinsics", "transform_points",
     "relative_pose", "rotation_angle", "se3_adjoint", "se3_compose", "se3_exp", "se3_inverse", "se3_log",
-    "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update",
+    "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",
     "projection_jacobian", "sample", "warp",
 ]

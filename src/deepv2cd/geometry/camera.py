@@ -198,3 +198,46 @@ def flip_poses(poses: torch.Tensor) -> torch.Tensor:
     check_shape("poses", poses, ["...", 4, 4])
     D = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=poses.dtype, device=poses.device))
     return D @ poses @ D
+
+
+# --- pure camera rotation ---------------------------------------------------------------------------
+
+
+def intrinsics_matrix(intrinsics: torch.Tensor) -> torch.Tensor:
+    """The 3x3 calibration matrix ``K`` of ``[fx, fy, cx, cy]``.
+
+    Args:
+        intrinsics: ``[..., 4]``.
+
+    Returns:
+        ``[..., 3, 3]``.
+
+    Example:
+        >>> intrinsics_matrix(torch.tensor([100.0, 90.0, 50.0, 40.0]))
+        tensor([[100.,   0.,  50.],
+                [  0.,  90.,  40.],
+                [  0.,   0.,   1.]])
+    """
+    check_intrinsics("intrinsics", intrinsics)
+    fx, fy, cx, cy = intrinsics.unbind(-1)
+    zero, one = torch.zeros_like(fx), torch.ones_like(fx)
+    rows = [torch.stack([fx, zero, cx], -1), torch.stack([zero, fy, cy], -1), torch.stack([zero, zero, one], -1)]
+    return torch.stack(rows, dim=-2)
+
+
+def rotation_homography(intrinsics: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    """Pixel map ``x' ~ K R K^-1 x`` from a camera to the same camera rotated by ``R`` about its centre.
+
+    A camera that turns without moving sees every point ``X`` at ``R X``, whatever its depth, so
+    its new image is an exact homography of the old one (up to the pixels that leave the view).
+
+    Args:
+        intrinsics: ``[..., 4]``.
+        rotation: ``[..., 3, 3]``, the rotation applied to camera coordinates.
+
+    Returns:
+        ``[..., 3, 3]``.
+    """
+    check_shape("rotation", rotation, ["...", 3, 3])
+    K = intrinsics_matrix(intrinsics).to(rotation.dtype)
+    return K @ rotation @ torch.linalg.inv(K)

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 
 from .._checks import check_shape
-from .camera import reproject
+from .camera import reproject, rotation_homography
 
 
 def sample(image: torch.Tensor, coords: torch.Tensor, return_valid: bool = False):
@@ -67,3 +67,36 @@ def warp(image_j: torch.Tensor, depth: torch.Tensor, T_ij: torch.Tensor, intrins
     warped, inside = sample(image_j, coords, return_valid=True)
     valid = geometric_ok & inside
     return warped * valid[:, None].to(warped.dtype), valid
+
+
+def rotate_view(image: torch.Tensor, intrinsics: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    """The image the same camera takes after turning by ``rotation`` about its centre (exact).
+
+    A pure rotation moves every pixel by the homography ``K R K^-1`` whatever the scene's depth
+    (:func:`~deepv2cd.geometry.camera.rotation_homography`); the new view is the old one resampled
+    through it with kornia's ``warp_perspective``. Pixels that come from outside the old view are
+    zero. The camera's world-to-camera pose becomes ``[R | 0] @ g``.
+
+    Args:
+        image: ``[B, C, H, W]``.
+        intrinsics: ``[B, 4]``.
+        rotation: ``[B, 3, 3]`` applied to camera coordinates (``X' = R X``).
+
+    Returns:
+        ``[B, C, H, W]``.
+
+    Example:
+        >>> img = torch.rand(1, 3, 4, 5)
+        >>> out = rotate_view(img, torch.tensor([[4.0, 4, 2, 1.5]]), torch.eye(3)[None])
+        >>> torch.allclose(out, img, atol=1e-5)
+        True
+    """
+    from kornia.geometry.transform import warp_perspective
+
+    check_shape("image", image, ["B", "C", "H", "W"])
+    check_shape("intrinsics", intrinsics, [image.shape[0], 4])
+    check_shape("rotation", rotation, [image.shape[0], 3, 3])
+    H = rotation_homography(intrinsics.to(torch.float64), rotation.to(torch.float64))
+    # align_corners=True: pixel centres at integer coordinates, as everywhere in this package
+    return warp_perspective(image, H.to(image.dtype), image.shape[-2:], mode="bilinear", padding_mode="zeros",
+                            align_corners=True)

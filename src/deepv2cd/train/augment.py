@@ -1,19 +1,22 @@
-"""Training augmentation: colour (gamma, brightness, per-channel gain) and horizontal flips.
+"""Training augmentation: colour (gamma, brightness, per-channel gain), horizontal flips and motion.
 
 Every random draw comes from an explicit ``torch.Generator`` so that a resumed run repeats the
 augmentation of an uninterrupted one. A flip mirrors images and depth maps, maps the intrinsics
 (``cx' = W - 1 - cx``) and conjugates the poses by ``diag(-1, 1, 1, 1)`` (DESIGN.md section 2), so
-the geometry of the flipped clip is exact.
+the geometry of the flipped clip is exact. Motion augmentation (still frames and pure rotations of
+the non-key frames) is exact too: a camera turning about its centre sees a homography of its image,
+``K R K^-1``, whatever the depth, and its pose becomes ``[R | 0] @ g``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import torch
 
 from ..data.clip import Clip
-from ..geometry import flip_intrinsics, flip_poses
+from ..geometry import flip_intrinsics, flip_poses, rotate_view, so3_exp
 from .config import AugmentConfig
 
 
@@ -58,10 +61,43 @@ def flip_clip(clip: Clip) -> Clip:
     )
 
 
+def motion_augment(clip: Clip, cfg: AugmentConfig, gen: torch.Generator) -> Clip:
+    """Still frames and pure rotations of the non-key frames, images and poses changed together.
+
+    Each non-key frame j is replaced, with probability ``cfg.still_p``, by the keyframe (image and
+    pose: a camera that did not move), then turned, with probability ``cfg.rotation_p``, by
+    ``R = exp(w)``, ``w`` uniform in ``[-rotation_deg, rotation_deg]`` degrees per axis: its image
+    becomes the homography ``K R K^-1`` of the old one and its pose ``[R | 0] @ g_j``. The keyframe,
+    its depth and masks are untouched, so the supervision stays exact.
+    """
+    n = clip.images.shape[0]
+    if n < 2 or (cfg.still_p <= 0 and (cfg.rotation_deg <= 0 or cfg.rotation_p <= 0)):
+        return clip
+    still = torch.rand(n - 1, generator=gen) < cfg.still_p
+    turn = torch.rand(n - 1, generator=gen) < cfg.rotation_p
+    w = (2 * torch.rand(n - 1, 3, generator=gen) - 1) * math.radians(cfg.rotation_deg)
+    turn &= cfg.rotation_deg > 0
+    if not (still.any() or turn.any()):
+        return clip
+    images, poses = clip.images.clone(), clip.poses.clone()
+    images[1:][still] = clip.images[0]
+    poses[1:][still] = clip.poses[0]
+    if turn.any():
+        j = torch.nonzero(turn).squeeze(1) + 1
+        R = so3_exp(w[turn].to(torch.float64))
+        K = clip.intrinsics.expand(len(j), 4)
+        images[j] = rotate_view(images[j], K, R).clamp(0.0, 255.0)
+        lift = torch.eye(4, dtype=torch.float64).repeat(len(j), 1, 1)
+        lift[:, :3, :3] = R
+        poses[j] = (lift @ poses[j].to(torch.float64)).to(poses.dtype)
+    return replace(clip, images=images, poses=poses)
+
+
 def augment_clip(clip: Clip, cfg: AugmentConfig, gen: torch.Generator) -> Clip:
-    """Apply the configured augmentation to one (unbatched) clip."""
+    """Apply the configured augmentation to one (unbatched) clip: flip, motion, then colour."""
     if cfg.flip and torch.rand((), generator=gen) < 0.5:
         clip = flip_clip(clip)
+    clip = motion_augment(clip, cfg, gen)
     if cfg.color:
         clip = replace(clip, images=color_augment(clip.images, cfg, gen))
     return clip

@@ -89,7 +89,14 @@ class StageConfig:
 
 @dataclass
 class AugmentConfig:
-    """Colour (gamma, brightness, per-channel gain, each with probability ``p``) and flips."""
+    """Colour (gamma, brightness, per-channel gain, each with probability ``p``), flips and motion.
+
+    Motion augmentation widens the camera motion a driving data set teaches beyond "forward, level":
+    each non-key frame is, with probability ``still_p``, replaced by the keyframe itself (a camera
+    that did not move), and then, with probability ``rotation_p``, turned about its centre by a
+    random rotation of up to ``rotation_deg`` degrees about each axis. Both are exact for any
+    scene: a pure rotation is a homography of the image (``geometry.rotate_view``).
+    """
 
     color: bool = True
     flip: bool = True
@@ -97,6 +104,9 @@ class AugmentConfig:
     gamma: tuple[float, float] = (0.9, 1.1)
     brightness: tuple[float, float] = (0.8, 1.2)
     gain: tuple[float, float] = (0.9, 1.1)
+    rotation_deg: float = 0.0
+    rotation_p: float = 0.5
+    still_p: float = 0.0
 
 
 @dataclass
@@ -152,6 +162,11 @@ class TrainConfig:
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.checkpoint_every < 1 or self.log_every < 1:
             raise ValueError("checkpoint_every and log_every must be >= 1")
+        for name in ("p", "rotation_p", "still_p"):
+            if not 0.0 <= getattr(self.augment, name) <= 1.0:
+                raise ValueError(f"augment.{name}: expected a probability in [0, 1], got {getattr(self.augment, name)}")
+        if not 0.0 <= self.augment.rotation_deg <= 45.0:
+            raise ValueError(f"augment.rotation_deg: expected degrees in [0, 45], got {self.augment.rotation_deg}")
         self.model_config()  # raises on a bad model section
 
     def model_config(self):

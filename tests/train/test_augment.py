@@ -1,0 +1,96 @@
+"""Training augmentation keeps the clip's geometry exact: checked by warping with the true depth."""
+
+import math
+
+import pytest
+import torch
+
+from deepv2cd.data import SynthDrive
+from deepv2cd.geometry import relative_pose, rotate_view, rotation_angle, warp
+from deepv2cd.train.config import load_config_dict
+from deepv2cd.train.augment import augment_clip, flip_clip, motion_augment
+from deepv2cd.train.config import AugmentConfig
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return SynthDrive(2, frames=5, size=(64, 192), seed=5)[1]
+
+
+def _photometric(clip, identity=False, coverage=None):
+    """Mean L1 of each neighbour warped into the keyframe with the true depth (and poses).
+
+    ``coverage``: ``[N, 1, H, W]``, 1 where a neighbour's pixel saw the scene (a turned view has
+    empty corners); pixels that sample the empty part are left out.
+    """
+    depth = clip.depth_dense[None]
+    errors = []
+    for j in range(1, clip.num_frames):
+        T = torch.eye(4) if identity else relative_pose(clip.poses[0], clip.poses[j])
+        warped, valid = warp(clip.images[j][None], depth, T[None], clip.intrinsics[None])
+        if coverage is not None:
+            seen, _ = warp(coverage[j][None], depth, T[None], clip.intrinsics[None])
+            valid &= seen[:, 0] > 0.999
+        errors.append((warped - clip.images[0][None]).abs().mean(1)[valid].mean().item())
+    return torch.tensor(errors)
+
+
+def _coverage(before, after):
+    """Which pixels of each turned neighbour come from inside its old view (the turn read off the poses)."""
+    n, _, h, w = before.images.shape
+    turns = after.poses[:, :3, :3] @ before.poses[:, :3, :3].transpose(-1, -2)
+    return rotate_view(torch.ones(n, 1, h, w), before.intrinsics.expand(n, 4), turns)
+
+
+def test_rotated_and_still_frames_keep_the_true_warp_exact(clip):
+    cfg = AugmentConfig(rotation_deg=5.0, rotation_p=1.0, still_p=0.5)
+    out = motion_augment(clip, cfg, torch.Generator().manual_seed(1))
+    # the keyframe and its supervision are untouched
+    assert torch.equal(out.images[0], clip.images[0]) and torch.equal(out.poses[0], clip.poses[0])
+    assert torch.equal(out.depth, clip.depth)
+    # every neighbour turned by up to 5 degrees per axis (so at most 5 * sqrt(3) in all) and by some
+    rel_rot = [math.degrees(rotation_angle(out.poses[j] @ torch.linalg.inv(clip.poses[j])).item()) for j in range(1, 5)]
+    assert all(0.1 < r <= 5 * math.sqrt(3) + 1e-3 for r in rel_rot), rel_rot
+    # with the new poses the true warp still reproduces the keyframe as well as before, while the
+    # identity pose (and the old poses) no longer do
+    coverage = _coverage(clip, out)
+    before, after = _photometric(clip), _photometric(out, coverage=coverage)
+    assert (after < before.max() * 1.3 + 1.0).all(), (before, after)
+    stale = replace_poses(out, clip.poses)
+    assert (_photometric(stale, coverage=coverage) > 2 * after).all()
+
+
+def replace_poses(clip, poses):
+    from dataclasses import replace
+
+    return replace(clip, poses=poses)
+
+
+def test_a_still_frame_is_the_keyframe_with_its_pose(clip):
+    cfg = AugmentConfig(rotation_deg=0.0, still_p=1.0)
+    out = motion_augment(clip, cfg, torch.Generator().manual_seed(0))
+    assert torch.equal(out.images[1:], clip.images[:1].expand(4, -1, -1, -1))
+    assert torch.equal(out.poses[1:], clip.poses[:1].expand(4, -1, -1))
+
+
+def test_motion_augmentation_is_off_by_default_and_deterministic(clip):
+    assert motion_augment(clip, AugmentConfig(), torch.Generator().manual_seed(0)) is clip
+    cfg = AugmentConfig(rotation_deg=3.0, still_p=0.2)
+    a = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
+    b = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
+    assert torch.equal(a.images, b.images) and torch.equal(a.poses, b.poses)
+
+
+def test_flip_keeps_the_true_warp_exact(clip):
+    flipped = flip_clip(clip)
+    assert torch.allclose(_photometric(flipped), _photometric(clip), rtol=0.2, atol=0.5)
+    assert (_photometric(flipped, identity=True) > 2 * _photometric(flipped)).all()
+
+
+@pytest.mark.parametrize("key, value", [("augment.rotation_p", 1.5), ("augment.still_p", -0.1),
+                                        ("augment.rotation_deg", 90)])
+def test_bad_motion_augmentation_settings_are_named(key, value):
+    section, name = key.split(".")
+    data = {"stages": [{"name": "s", "steps": 1}], section: {name: value}}
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        load_config_dict(data)

@@ -215,3 +215,29 @@ def test_filtered_patterns_equal_the_box_average():
     y = np.zeros_like(x)
     assert np.abs(fbm2(x, y, np.full_like(x, 50.0), 4.0)).max() == 0
     assert np.abs(fbm2(x, y, np.full_like(x, 0.01), 4.0)).std() > 0.05
+
+
+def _step_lengths(scenes):
+    """Distance the camera travels from the keyframe to the next frame, per scene (metres)."""
+    out = []
+    for s in scenes:
+        centres = [-(p[:3, :3].T @ p[:3, 3]) for p in s.poses]
+        out.append(float(np.linalg.norm(centres[s.key + 1] - centres[s.key])))
+    return np.array(out)
+
+
+def test_camera_speed_range_sets_the_distance_per_frame():
+    rngs = lambda: [np.random.default_rng([7, i, 0]) for i in range(12)]  # noqa: E731
+    default = _step_lengths(sample_scene(r, 5) for r in rngs())
+    slow = _step_lengths(sample_scene(r, 5, speed=(0.0, 0.1)) for r in rngs())
+    # speed +- half the largest acceleration (0.02 m), plus the height jitter (0.02 m)
+    assert default.min() > 0.5 - 0.05 and default.max() < 1.5 + 0.05
+    assert slow.max() < 0.1 + 0.05
+    # the default range is the standing splits' (same clips as before the option existed)
+    a = SynthDrive(2, frames=3, size=(32, 96), seed=3)[1]
+    b = SynthDrive(2, frames=3, size=(32, 96), seed=3, speed=(0.5, 1.5))[1]
+    assert torch.equal(a.images, b.images) and torch.equal(a.poses, b.poses)
+    with pytest.raises(ValueError, match="speed"):
+        SynthDrive(2, speed=(1.0, 0.5))
+    with pytest.raises(ValueError, match="speed"):
+        SynthDrive(2, speed=0.3)

@@ -22,3 +22,21 @@ def test_shipped_config_loads(path):
     # the CLI's override path reaches a nested setting of each file
     changed = load_config(path, ["stages.0.steps=7"])
     assert changed.stages[0].steps == 7
+
+
+def test_data_options_reach_the_training_split_and_are_checked():
+    from deepv2cd.data.registry import DataRequest, build_dataset
+    from deepv2cd.geometry import relative_pose
+    from deepv2cd.train.config import load_config_dict
+
+    stage = {"name": "s", "steps": 1, "data": "synthdrive", "data_options": {"speed": [0.0, 0.05]}}
+    config = load_config_dict({"stages": [stage]})
+    assert config.stages[0].data_options == {"speed": [0.0, 0.05]}
+    req = DataRequest(name="synthdrive", split="train", frames=3, size=(32, 96), limit=2,
+                      options=config.stages[0].data_options)
+    clip = build_dataset(req)[0]
+    assert relative_pose(clip.poses[0], clip.poses[1])[:3, 3].norm() < 0.1
+    with pytest.raises(ValueError, match=r"stages\.0\.data_options\.speed"):
+        load_config_dict({"stages": [{**stage, "data": "kitti2015", "root": "x"}]})
+    with pytest.raises(ValueError, match=r"data_options\.colour"):
+        build_dataset(DataRequest(name="synthdrive", options={"colour": 1}))

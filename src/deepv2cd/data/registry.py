@@ -7,7 +7,7 @@ and imports its loader lazily, so naming one data set never imports the others.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from torch.utils.data import Dataset, Subset
 
@@ -24,6 +24,8 @@ class DataRequest:
         frames: clip length N.
         size: ``(H, W)`` the model's input size.
         limit: keep only the first ``limit`` clips (None = all).
+        options: data-set keyword arguments beyond these (``synthdrive``: ``speed``); a data set
+            that does not take one refuses it by name.
     """
 
     name: str
@@ -33,12 +35,13 @@ class DataRequest:
     frames: int = 5
     size: tuple[int, int] = (192, 1088)
     limit: int | None = None
+    options: dict = field(default_factory=dict)
 
 
 def _synthdrive(req: DataRequest, gt: str) -> Dataset:
     from .synthdrive import SynthDrive
 
-    return SynthDrive.split(req.split, frames=req.frames, size=req.size, gt=gt)
+    return SynthDrive.split(req.split, frames=req.frames, size=req.size, gt=gt, **req.options)
 
 
 def _vkitti2(req: DataRequest) -> Dataset:
@@ -85,6 +88,10 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
 }
 
 
+# the keyword options each data set takes beyond the common request fields
+OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",)}
+
+
 def build_dataset(req: DataRequest) -> Dataset:
     """The data set a :class:`DataRequest` names, truncated to ``req.limit`` clips.
 
@@ -93,6 +100,11 @@ def build_dataset(req: DataRequest) -> Dataset:
     """
     if req.name not in DATASETS:
         raise ValueError(f"--data: unknown data set {req.name!r}; choose one of {', '.join(DATASETS)}")
+    allowed = OPTIONS.get(req.name, ())
+    unknown = sorted(set(req.options) - set(allowed))
+    if unknown:
+        raise ValueError(f"data_options.{unknown[0]}: the data set {req.name!r} takes no such option "
+                         f"(it takes: {', '.join(allowed) or 'none'})")
     dataset = DATASETS[req.name](req)
     if req.limit is not None:
         if req.limit <= 0:

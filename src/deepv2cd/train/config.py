@@ -40,6 +40,8 @@ class StageConfig:
         data: a data-set name of :mod:`deepv2cd.data.registry` (``synthdrive``, ``vkitti2``, ...).
         root: its root folder (None for ``synthdrive``).
         split_file: optional split file.
+        data_options: the data set's own options (``synthdrive``: ``speed: [slowest, fastest]``
+            in metres per frame), for the training split only; validation uses the standing split.
         train_clips: use only the first K training clips (None = all): small sets repeat clips,
             which the prediction cache needs.
         steps: optimiser steps of this stage.
@@ -60,6 +62,7 @@ class StageConfig:
     data: str = "synthdrive"
     root: str | None = None
     split_file: str | None = None
+    data_options: dict = field(default_factory=dict)
     train_clips: int | None = None
     steps: int = 1000
     batch_size: int = 2
@@ -82,6 +85,13 @@ class StageConfig:
             raise ValueError(f"{where}: steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if len(self.pose_noise) != 6:
             raise ValueError(f"{where}.pose_noise: expected 6 values [v, w], got {list(self.pose_noise)}")
+        from ..data.registry import OPTIONS
+
+        allowed = OPTIONS.get(self.data, ())
+        for key in self.data_options:
+            if key not in allowed:
+                raise ValueError(f"{where}.data_options.{key}: the data set {self.data!r} takes no such option "
+                                 f"(it takes: {', '.join(allowed) or 'none'})")
         for name in ("gt_pose_fraction", "gt_depth_start", "gt_depth_end", "lr_decay_at"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")
@@ -238,6 +248,10 @@ def _coerce(kind, value, path):
         if not isinstance(value, bool):
             raise ValueError(f"{path}: expected true or false, got {value!r}")
         return value
+    if kind is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: expected a mapping, got {value!r}")
+        return dict(value)
     if kind is str:
         if not isinstance(value, str):
             raise ValueError(f"{path}: expected a string, got {value!r}")

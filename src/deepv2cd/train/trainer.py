@@ -207,7 +207,8 @@ class Trainer:
     def _dataset(self, stage: StageConfig, split: str, limit: int | None) -> Dataset:
         cfg = self.model_config
         req = DataRequest(name=stage.data, root=stage.root, split=split, split_file=stage.split_file,
-                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit)
+                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit,
+                          options=dict(stage.data_options) if split == "train" else {})
         return build_dataset(req)
 
     def _writer(self):

@@ -16,7 +16,7 @@ from torch.utils.data import Dataset
 
 from ..clip import Clip
 from .render import RenderedClip, render_clip
-from .scene import Scene, sample_scene
+from .scene import DEFAULT_SPEED, Scene, sample_scene
 
 TRAIN_SEED = 1
 TRAIN_CLIPS = 20000
@@ -39,6 +39,16 @@ def _check_size(size) -> tuple[int, int]:
     return h, w
 
 
+def _check_speed(speed) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in speed)
+    except (TypeError, ValueError):
+        raise ValueError(f"speed: expected (slowest, fastest) in metres per frame, got {speed!r}") from None
+    if not 0.0 <= lo <= hi <= 5.0:
+        raise ValueError(f"speed: expected 0 <= slowest <= fastest <= 5 metres per frame, got {speed!r}")
+    return lo, hi
+
+
 class SynthDrive(Dataset):
     """Procedural dynamic driving clips with dense depth, moving-object masks and a simulated lidar.
 
@@ -49,6 +59,9 @@ class SynthDrive(Dataset):
         seed: data-set seed; clip ``i`` depends on ``(seed, i)`` only.
         gt: ``"dense"`` (``depth`` is the dense map, Virtual KITTI-like) or ``"lidar"`` (``depth`` is
             the simulated 64-beam scan, KITTI-like; ``depth_dense`` keeps the dense map).
+        speed: ``(slowest, fastest)`` speed of the camera car in metres per frame, drawn uniformly
+            per clip (default ``(0.5, 1.5)``, that of the standing splits). A range that reaches 0
+            shows a training run slow and standing cameras as well.
 
     Each item is a :class:`~deepv2cd.data.Clip`: ``images [N, 3, H, W]`` in [0, 255], ``poses
     [N, 4, 4]`` world-to-camera in metres, ``intrinsics [4]``, ``depth``/``depth_dense [H, W]`` in
@@ -63,7 +76,7 @@ class SynthDrive(Dataset):
     """
 
     def __init__(self, num_clips: int, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, seed: int = 0,
-                 gt: str = "dense"):
+                 gt: str = "dense", speed: tuple[float, float] = DEFAULT_SPEED):
         if int(num_clips) < 0:
             raise ValueError(f"num_clips: expected a number >= 0, got {num_clips}")
         if int(frames) < 2:
@@ -77,18 +90,21 @@ class SynthDrive(Dataset):
         self.size = _check_size(size)
         self.seed = int(seed)
         self.gt = gt
+        self.speed = _check_speed(speed)
 
     @classmethod
-    def split(cls, name: str, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, gt: str = "dense") -> SynthDrive:
+    def split(cls, name: str, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, gt: str = "dense",
+              speed: tuple[float, float] = DEFAULT_SPEED) -> SynthDrive:
         """The standing ``"train"`` / ``"val"`` / ``"test"`` split (seeds and sizes: module constants).
 
         The test split (``TEST_SEED``, ``TEST_CLIPS``) is the project's benchmark; render it at the
-        model's input size.
+        model's input size. ``speed`` (metres per frame) widens or narrows the camera's speed range
+        for training; the default keeps the standing clips.
         """
         if name not in SPLITS:
             raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {name!r}")
         seed, count = SPLITS[name]
-        return cls(count, frames=frames, size=size, seed=seed, gt=gt)
+        return cls(count, frames=frames, size=size, seed=seed, gt=gt, speed=speed)
 
     def __len__(self) -> int:
         return self.num_clips
@@ -103,7 +119,7 @@ class SynthDrive(Dataset):
 
     def scene(self, index: int) -> Scene:
         """The scene of clip ``index`` (geometry, cars, camera path, light)."""
-        return sample_scene(np.random.default_rng([self.seed, self._index(index), 0]), self.frames)
+        return sample_scene(np.random.default_rng([self.seed, self._index(index), 0]), self.frames, self.speed)
 
     def render(self, index: int, lidar_frames: tuple[int, ...] | None = None) -> RenderedClip:
         """Every frame of clip ``index`` in temporal order with per-frame ground truth.
@@ -124,7 +140,7 @@ class SynthDrive(Dataset):
 
     def __repr__(self) -> str:
         return (f"SynthDrive(num_clips={self.num_clips}, frames={self.frames}, size={self.size}, "
-                f"seed={self.seed}, gt={self.gt!r})")
+                f"seed={self.seed}, gt={self.gt!r}, speed={self.speed})")
 
 
 def rendered_to_clip(r: RenderedClip, gt: str = "dense", meta: dict | None = None) -> Clip:

@@ -300,10 +300,14 @@ def _add_car(b: _Builder, rng, tracks: list[Track], position, yaw: float, veloci
     return track
 
 
-def _camera_path(rng: np.random.Generator, frames: int, x_cam: float):
+DEFAULT_SPEED = (0.5, 1.5)  # metres per frame of the camera car
+
+
+def _camera_path(rng: np.random.Generator, frames: int, x_cam: float, speed_range=DEFAULT_SPEED):
     key = (frames - 1) // 2
     times = np.arange(frames, dtype=np.float64) - key
-    speed = rng.uniform(0.5, 1.5)
+    lo, hi = speed_range
+    speed = lo + (hi - lo) * rng.random()  # the same draw as rng.uniform(lo, hi)
     accel = rng.uniform(-0.04, 0.04)
     yaw0 = np.radians(rng.uniform(-2.0, 2.0))
     yaw_rate = np.radians(rng.uniform(-0.6, 0.6))
@@ -327,13 +331,16 @@ def _free(intervals: list[tuple[float, float]], lo: float, hi: float) -> bool:
     return all(hi < a or lo > b for a, b in intervals)
 
 
-def sample_scene(rng: np.random.Generator, frames: int = 5) -> Scene:
-    """Draw a street scene and an N-frame camera path (keyframe at temporal index ``(N - 1) // 2``)."""
+def sample_scene(rng: np.random.Generator, frames: int = 5, speed: tuple[float, float] = DEFAULT_SPEED) -> Scene:
+    """Draw a street scene and an N-frame camera path (keyframe at temporal index ``(N - 1) // 2``).
+
+    ``speed``: the range of the camera car's speed in metres per frame, drawn uniformly.
+    """
     road = _sample_road(rng)
     light = _sample_light(rng)
     lane_i = int(rng.integers(road.n_forward))
     x_cam = (lane_i + 0.5) * road.lane_width + rng.uniform(-0.3, 0.3)
-    poses, times, key, speed = _camera_path(rng, frames, x_cam)
+    poses, times, key, speed = _camera_path(rng, frames, x_cam, speed)
     t_lo, t_hi = float(times[0]), float(times[-1])
     y_back = t_lo * 1.6 - 12.0  # nothing behind this is ever in view
     y_end = rng.uniform(70.0, 115.0)  # the road ends at a row of buildings (T junction)

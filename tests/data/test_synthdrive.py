@@ -241,3 +241,14 @@ def test_camera_speed_range_sets_the_distance_per_frame():
         SynthDrive(2, speed=(1.0, 0.5))
     with pytest.raises(ValueError, match="speed"):
         SynthDrive(2, speed=0.3)
+
+
+@pytest.mark.parametrize("split, t01, mean", [("train", [-0.001582, -0.012035, 2.266458], 126.8019),
+                                              ("test", [0.003911, -0.038183, 2.865511], 132.8299)])
+def test_standing_splits_keep_their_clips(split, t01, mean):
+    # recorded values of clip 5: a change to the generator that moves the standing benchmark fails here
+    clip = SynthDrive.split(split, size=(32, 96))[5]
+    t = relative_pose(clip.poses[0], clip.poses[1])[:3, 3]
+    assert torch.allclose(t, torch.tensor(t01), atol=2e-5), t
+    assert clip.images[0].mean().item() == pytest.approx(mean, abs=2e-3)
+    assert clip.meta["sequence"] == f"synthdrive-{SPLITS[split][0]}-000005"

@@ -35,11 +35,28 @@ def _photometric(clip, identity=False, coverage=None):
     return torch.tensor(errors)
 
 
+def _turns(before, after):
+    """``[N, 3, 3]``: the rotation each neighbour was turned by, read off the poses.
+
+    A neighbour's new pose is ``[R | 0]`` times its old pose or, for a still frame, the keyframe's;
+    the source is the one the new pose differs from by a pure rotation.
+    """
+    turns = [torch.eye(3)]
+    for j in range(1, before.num_frames):
+        for source in (before.poses[j], before.poses[0]):
+            T = after.poses[j] @ torch.linalg.inv(source)
+            if T[:3, 3].norm() < 1e-4:
+                turns.append(T[:3, :3])
+                break
+        else:
+            raise AssertionError(f"frame {j}: the new pose is no pure rotation of the old one or the keyframe's")
+    return torch.stack(turns)
+
+
 def _coverage(before, after):
-    """Which pixels of each turned neighbour come from inside its old view (the turn read off the poses)."""
+    """Which pixels of each turned neighbour come from inside its source view."""
     n, _, h, w = before.images.shape
-    turns = after.poses[:, :3, :3] @ before.poses[:, :3, :3].transpose(-1, -2)
-    return rotate_view(torch.ones(n, 1, h, w), before.intrinsics.expand(n, 4), turns)
+    return rotate_view(torch.ones(n, 1, h, w), before.intrinsics.expand(n, 4), _turns(before, after))
 
 
 def test_rotated_and_still_frames_keep_the_true_warp_exact(clip):
@@ -48,11 +65,15 @@ def test_rotated_and_still_frames_keep_the_true_warp_exact(clip):
     # the keyframe and its supervision are untouched
     assert torch.equal(out.images[0], clip.images[0]) and torch.equal(out.poses[0], clip.poses[0])
     assert torch.equal(out.depth, clip.depth)
+    # some neighbours were made still (their source is the keyframe), some not
+    still = [torch.allclose(out.poses[j][:3, 3], (out.poses[j][:3, :3] @ clip.poses[0][:3, :3].T) @ clip.poses[0][:3, 3],
+                            atol=1e-4) for j in range(1, 5)]
+    assert any(still) and not all(still)
     # every neighbour turned by up to 5 degrees per axis (so at most 5 * sqrt(3) in all) and by some
-    rel_rot = [math.degrees(rotation_angle(out.poses[j] @ torch.linalg.inv(clip.poses[j])).item()) for j in range(1, 5)]
+    rel_rot = [math.degrees(rotation_angle(torch.block_diag(R, torch.ones(1))).item()) for R in _turns(clip, out)[1:]]
     assert all(0.1 < r <= 5 * math.sqrt(3) + 1e-3 for r in rel_rot), rel_rot
     # with the new poses the true warp still reproduces the keyframe as well as before, while the
-    # identity pose (and the old poses) no longer do
+    # old poses no longer do
     coverage = _coverage(clip, out)
     before, after = _photometric(clip), _photometric(out, coverage=coverage)
     assert (after < before.max() * 1.3 + 1.0).all(), (before, after)
@@ -74,11 +95,22 @@ def test_a_still_frame_is_the_keyframe_with_its_pose(clip):
 
 
 def test_motion_augmentation_is_off_by_default_and_deterministic(clip):
-    assert motion_augment(clip, AugmentConfig(), torch.Generator().manual_seed(0)) is clip
+    gen = torch.Generator().manual_seed(0)
+    state = gen.get_state()
+    assert motion_augment(clip, AugmentConfig(), gen) is clip
+    assert torch.equal(gen.get_state(), state)  # no draw taken: colour and flips stay as they were
     cfg = AugmentConfig(rotation_deg=3.0, still_p=0.2)
     a = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
     b = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
+    c = augment_clip(clip, cfg, torch.Generator().manual_seed(8))
     assert torch.equal(a.images, b.images) and torch.equal(a.poses, b.poses)
+    assert not torch.equal(a.poses, c.poses)
+
+
+def test_motion_augmentation_is_refused_in_semi_supervised_stages():
+    data = {"augment": {"still_p": 0.1}, "stages": [{"name": "s", "steps": 1, "mode": "semi"}]}
+    with pytest.raises(ValueError, match=r"stages\.0\.mode"):
+        load_config_dict(data)
 
 
 def test_flip_keeps_the_true_warp_exact(clip):

@@ -92,6 +92,13 @@ class StageConfig:
             if key not in allowed:
                 raise ValueError(f"{where}.data_options.{key}: the data set {self.data!r} takes no such option "
                                  f"(it takes: {', '.join(allowed) or 'none'})")
+        if "speed" in self.data_options:
+            from ..data.synthdrive.dataset import _check_speed
+
+            try:
+                _check_speed(self.data_options["speed"])
+            except ValueError as exc:
+                raise ValueError(f"{where}.data_options.{exc}") from None
         for name in ("gt_pose_fraction", "gt_depth_start", "gt_depth_end", "lr_decay_at"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")
@@ -104,8 +111,9 @@ class AugmentConfig:
     Motion augmentation widens the camera motion a driving data set teaches beyond "forward, level":
     each non-key frame is, with probability ``still_p``, replaced by the keyframe itself (a camera
     that did not move), and then, with probability ``rotation_p``, turned about its centre by a
-    random rotation of up to ``rotation_deg`` degrees about each axis. Both are exact for any
-    scene: a pure rotation is a homography of the image (``geometry.rotate_view``).
+    random rotation of up to ``rotation_deg`` degrees about each axis. The geometry is exact for
+    any scene (a pure rotation is a homography of the image, ``geometry.rotate_view``); a turned
+    view has empty (zero) corners. Supervised stages only: see ``TrainConfig.validate``.
     """
 
     color: bool = True
@@ -177,6 +185,15 @@ class TrainConfig:
                 raise ValueError(f"augment.{name}: expected a probability in [0, 1], got {getattr(self.augment, name)}")
         if not 0.0 <= self.augment.rotation_deg <= 45.0:
             raise ValueError(f"augment.rotation_deg: expected degrees in [0, 45], got {self.augment.rotation_deg}")
+        moving = self.augment.still_p > 0 or (self.augment.rotation_deg > 0 and self.augment.rotation_p > 0)
+        for i, stage in enumerate(self.stages):
+            if moving and stage.mode == "semi":
+                # a still or purely turned neighbour warps onto the keyframe whatever the depth:
+                # the photometric loss would get no depth signal from it
+                raise ValueError(f"stages.{i}.mode: semi-supervised training cannot use motion augmentation "
+                                 "(augment.still_p, augment.rotation_deg); set them to 0")
+        if self.loss.target < 0:
+            raise ValueError(f"loss.target: expected a weight >= 0, got {self.loss.target}")
         self.model_config()  # raises on a bad model section
 
     def model_config(self):

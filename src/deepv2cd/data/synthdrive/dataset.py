@@ -136,7 +136,13 @@ class SynthDrive(Dataset):
         i = self._index(index)
         r = self.render(i)
         return rendered_to_clip(r, gt=self.gt, meta={"dataset": "synthdrive", "seed": self.seed, "index": i,
-                                                     "sequence": f"synthdrive-{self.seed}-{i:06d}"})
+                                                     "sequence": self._sequence(i)})
+
+    def _sequence(self, i: int) -> str:
+        # another speed range draws another scene for the same (seed, index): it is another sequence
+        # (and another prediction-cache key); the standing splits keep their names
+        speed = "" if self.speed == DEFAULT_SPEED else f"-speed{self.speed[0]:g}-{self.speed[1]:g}"
+        return f"synthdrive-{self.seed}-{i:06d}{speed}"
 
     def __repr__(self) -> str:
         return (f"SynthDrive(num_clips={self.num_clips}, frames={self.frames}, size={self.size}, "

@@ -340,9 +340,11 @@ def sample_scene(rng: np.random.Generator, frames: int = 5, speed: tuple[float, 
     light = _sample_light(rng)
     lane_i = int(rng.integers(road.n_forward))
     x_cam = (lane_i + 0.5) * road.lane_width + rng.uniform(-0.3, 0.3)
-    poses, times, key, speed = _camera_path(rng, frames, x_cam, speed)
+    speed_range = speed
+    poses, times, key, speed = _camera_path(rng, frames, x_cam, speed_range)
     t_lo, t_hi = float(times[0]), float(times[-1])
-    y_back = t_lo * 1.6 - 12.0  # nothing behind this is ever in view
+    # nothing behind this is ever in view (1.6 m per frame covers the default speeds)
+    y_back = t_lo * max(1.6, speed_range[1] + 0.1) - 12.0
     y_end = rng.uniform(70.0, 115.0)  # the road ends at a row of buildings (T junction)
 
     b = _Builder()

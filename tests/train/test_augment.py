@@ -7,9 +7,8 @@ import torch
 
 from deepv2cd.data import SynthDrive
 from deepv2cd.geometry import relative_pose, rotate_view, rotation_angle, warp
-from deepv2cd.train.config import load_config_dict
 from deepv2cd.train.augment import augment_clip, flip_clip, motion_augment
-from deepv2cd.train.config import AugmentConfig
+from deepv2cd.train.config import AugmentConfig, load_config_dict
 
 
 @pytest.fixture(scope="module")
@@ -66,8 +65,9 @@ def test_rotated_and_still_frames_keep_the_true_warp_exact(clip):
     assert torch.equal(out.images[0], clip.images[0]) and torch.equal(out.poses[0], clip.poses[0])
     assert torch.equal(out.depth, clip.depth)
     # some neighbours were made still (their source is the keyframe), some not
-    still = [torch.allclose(out.poses[j][:3, 3], (out.poses[j][:3, :3] @ clip.poses[0][:3, :3].T) @ clip.poses[0][:3, 3],
-                            atol=1e-4) for j in range(1, 5)]
+    key_R, key_t = clip.poses[0][:3, :3], clip.poses[0][:3, 3]
+    still = [torch.allclose(out.poses[j][:3, 3], out.poses[j][:3, :3] @ key_R.T @ key_t, atol=1e-4)
+             for j in range(1, 5)]
     assert any(still) and not all(still)
     # every neighbour turned by up to 5 degrees per axis (so at most 5 * sqrt(3) in all) and by some
     rel_rot = [math.degrees(rotation_angle(torch.block_diag(R, torch.ones(1))).item()) for R in _turns(clip, out)[1:]]

@@ -92,6 +92,26 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
 OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",)}
 
 
+def check_options(name: str, options: dict) -> None:
+    """Refuse, by name, an option data set ``name`` does not take or a value it cannot use.
+
+    Raises:
+        ValueError: ``"data_options.KEY: ..."``.
+    """
+    allowed = OPTIONS.get(name, ())
+    for key in options:
+        if key not in allowed:
+            raise ValueError(f"data_options.{key}: the data set {name!r} takes no such option "
+                             f"(it takes: {', '.join(allowed) or 'none'})")
+    if "speed" in options:
+        from .synthdrive.dataset import _check_speed
+
+        try:
+            _check_speed(options["speed"])
+        except ValueError as exc:
+            raise ValueError(f"data_options.{exc}") from None
+
+
 def build_dataset(req: DataRequest) -> Dataset:
     """The data set a :class:`DataRequest` names, truncated to ``req.limit`` clips.
 
@@ -100,11 +120,7 @@ def build_dataset(req: DataRequest) -> Dataset:
     """
     if req.name not in DATASETS:
         raise ValueError(f"--data: unknown data set {req.name!r}; choose one of {', '.join(DATASETS)}")
-    allowed = OPTIONS.get(req.name, ())
-    unknown = sorted(set(req.options) - set(allowed))
-    if unknown:
-        raise ValueError(f"data_options.{unknown[0]}: the data set {req.name!r} takes no such option "
-                         f"(it takes: {', '.join(allowed) or 'none'})")
+    check_options(req.name, req.options)
     dataset = DATASETS[req.name](req)
     if req.limit is not None:
         if req.limit <= 0:

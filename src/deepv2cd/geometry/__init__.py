@@ -36,7 +36,8 @@ from .solver import frame_graph, gauss_newton_step, pose_update, projection_jaco
 from .warp import rotate_view, sample, warp
 
 __all__ = [
-    "backproject", "crop_intrinsics", "flip_intrinsics", "flip_poses", "induced_flow", "intrinsics_matrix", "pixel_grid",
+    "backproject", "crop_intrinsics", "flip_intrinsics", "flip_poses", "induced_flow", "intrinsics_matrix",
+    "pixel_grid",
     "project", "reproject", "resize_intrinsics", "rotation_homography", "scale_intrinsics", "transform_points",
     "relative_pose", "rotation_angle", "se3_adjoint", "se3_compose", "se3_exp", "se3_inverse", "se3_log",
     "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",

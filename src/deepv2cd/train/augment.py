@@ -71,7 +71,7 @@ def motion_augment(clip: Clip, cfg: AugmentConfig, gen: torch.Generator) -> Clip
     its depth and masks are untouched, so the supervision stays exact.
     """
     n = clip.images.shape[0]
-    if n < 2 or (cfg.still_p <= 0 and (cfg.rotation_deg <= 0 or cfg.rotation_p <= 0)):
+    if n < 2 or not cfg.moves_frames:
         return clip
     still = torch.rand(n - 1, generator=gen) < cfg.still_p
     turn = torch.rand(n - 1, generator=gen) < cfg.rotation_p

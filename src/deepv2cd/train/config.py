@@ -85,20 +85,12 @@ class StageConfig:
             raise ValueError(f"{where}: steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if len(self.pose_noise) != 6:
             raise ValueError(f"{where}.pose_noise: expected 6 values [v, w], got {list(self.pose_noise)}")
-        from ..data.registry import OPTIONS
+        from ..data.registry import check_options
 
-        allowed = OPTIONS.get(self.data, ())
-        for key in self.data_options:
-            if key not in allowed:
-                raise ValueError(f"{where}.data_options.{key}: the data set {self.data!r} takes no such option "
-                                 f"(it takes: {', '.join(allowed) or 'none'})")
-        if "speed" in self.data_options:
-            from ..data.synthdrive.dataset import _check_speed
-
-            try:
-                _check_speed(self.data_options["speed"])
-            except ValueError as exc:
-                raise ValueError(f"{where}.data_options.{exc}") from None
+        try:
+            check_options(self.data, self.data_options)
+        except ValueError as exc:
+            raise ValueError(f"{where}.{exc}") from None
         for name in ("gt_pose_fraction", "gt_depth_start", "gt_depth_end", "lr_decay_at"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")
@@ -125,6 +117,11 @@ class AugmentConfig:
     rotation_deg: float = 0.0
     rotation_p: float = 0.5
     still_p: float = 0.0
+
+    @property
+    def moves_frames(self) -> bool:
+        """Whether motion augmentation can change a neighbour (still frames or rotations)."""
+        return self.still_p > 0 or (self.rotation_deg > 0 and self.rotation_p > 0)
 
 
 @dataclass
@@ -185,9 +182,8 @@ class TrainConfig:
                 raise ValueError(f"augment.{name}: expected a probability in [0, 1], got {getattr(self.augment, name)}")
         if not 0.0 <= self.augment.rotation_deg <= 45.0:
             raise ValueError(f"augment.rotation_deg: expected degrees in [0, 45], got {self.augment.rotation_deg}")
-        moving = self.augment.still_p > 0 or (self.augment.rotation_deg > 0 and self.augment.rotation_p > 0)
         for i, stage in enumerate(self.stages):
-            if moving and stage.mode == "semi":
+            if self.augment.moves_frames and stage.mode == "semi":
                 # a still or purely turned neighbour warps onto the keyframe whatever the depth:
                 # the photometric loss would get no depth signal from it
                 raise ValueError(f"stages.{i}.mode: semi-supervised training cannot use motion augmentation "

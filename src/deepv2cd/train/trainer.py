@@ -284,9 +284,9 @@ class Trainer:
             for opt in opts.values():
                 opt.zero_grad(set_to_none=True)
             if stage.kind == "motion":
-                run_step = partial(_call_motion, batch=batch, stage=stage, config=self.config, gen=gen)
+                run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen)
             else:
-                run_step = partial(_call_joint, batch=batch, stage=stage, config=self.config, gen=gen,
+                run_step = partial(joint_step, batch=batch, stage=stage, config=self.config, gen=gen,
                                    progress=step / max(stage.steps, 1), cache=self.cache)
             result = self._forward(run_step)
             bad = not bool(torch.isfinite(result.loss))
@@ -406,15 +406,6 @@ class Trainer:
         }
         self.model.save(self.paths.model, record=record)
         return self.paths.model
-
-
-def _call_motion(model, **kwargs):
-    return motion_step(model, kwargs["batch"], kwargs["stage"], kwargs["config"], kwargs["gen"])
-
-
-def _call_joint(model, **kwargs):
-    return joint_step(model, kwargs["batch"], kwargs["stage"], kwargs["config"], kwargs["gen"], kwargs["progress"],
-                      kwargs["cache"])
 
 
 class EntryPoints(torch.nn.Module):

@@ -11,4 +11,4 @@ log_every: 20
 threads: 1
 stages:
   - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 400, batch_size: 2,
-     lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.8, gt_pose_fraction: 0.0, gt_depth_start: 0.5}
+     lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.8, pose_grad_after: 0}

@@ -13,6 +13,6 @@ log_every: 20
 threads: 1
 stages:
   - {name: dense, kind: joint, data: synthdrive, train_clips: 2000, steps: 800, batch_size: 2,
-     lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.7, gt_pose_fraction: 0.0, gt_depth_start: 0.5}
+     lr_depth: 2.0e-4, lr_motion: 2.0e-5, lr_decay_at: 0.7, pose_grad_after: 0}
   - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 2000, steps: 200, batch_size: 2,
-     lr_depth: 4.0e-5, lr_motion: 4.0e-6, gt_pose_fraction: 0.0, gt_depth_start: 0.5}
+     lr_depth: 4.0e-5, lr_motion: 4.0e-6, pose_grad_after: 0}

@@ -16,7 +16,7 @@ from deepv2cd.train import trainer as trainer_module
 
 MOTION = {"name": "motion", "kind": "motion", "data": "synthdrive", "train_clips": 2, "steps": 12, "batch_size": 1}
 JOINT = {"name": "joint", "kind": "joint", "data": "synthdrive", "train_clips": 2, "steps": 12, "batch_size": 1,
-         "gt_pose_fraction": 0.5}
+         "pose_grad_after": 6}
 
 
 def _losses(monkeypatch, name):

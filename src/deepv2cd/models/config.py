@@ -23,12 +23,19 @@ import typing
 from dataclasses import dataclass, fields
 from typing import Any
 
-NORMS = ("batch", "group", "none")
+NORMS = ("batch", "batch-shift", "group", "none")
+VOLUME_MODES = ("avg", "concat")
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Architecture and inference settings (defaults: the ``paper`` preset, DeepV2D's KITTI model).
+    """Architecture and inference settings (defaults: the ``paper`` preset, the paper's text).
+
+    The defaults are the networks the paper describes: DeepV2D's average-pooling stereo network
+    and pairwise pose regressor (the structure of DeepV2D's NYU configuration) at the KITTI size,
+    plus the uncertainty head. DeepV2D's own KITTI model concatenates the views and stacks the
+    frames for the pose regressor: ``preset("deepv2d-kitti")``. ``docs/model.md`` tabulates every
+    reference setting against both presets.
 
     Attributes:
         height, width: network input size; ``predict`` resizes other sizes to it. Both must be
@@ -47,15 +54,27 @@ class ModelConfig:
         hg2d_count, hg2d_levels, hg2d_expand: stacked 2D hourglasses of the depth encoder
             (each level adds ``hg2d_expand`` channels).
         feature_dim: L, the depth features per pixel at 1/4 resolution.
+        volume_mode: how the views enter the 3D network. ``"avg"`` (the paper's text, DeepV2D's NYU
+            model): each pair (keyframe, j) gives ``2L`` channels, a 1x1x1 conv and a residual
+            pair of 3x3x3 convs process it, a mean over the pairs pools them (any N >= 2).
+            ``"concat"`` (DeepV2D's KITTI model): the keyframe's and every frame's warped
+            features are concatenated, ``N L`` channels, and a 3x3x3 conv (no norm) maps them to
+            ``volume_dim`` before the residual pair; N must then equal ``frames``.
         volume_dim: channels of the pooled cost volume and of the 3D hourglasses' outer level.
         hg3d_count, hg3d_levels, hg3d_expand: stacked 3D hourglasses; each one has a depth head.
         head_dim: width of the depth heads' 3x3x3 convs.
-        depth_norm, motion_norm: normalisation in the pre-activation blocks ("batch", "group",
-            "none"). DeepV2D trains the depth network with batch norm and keeps the motion
-            network's batch norm frozen at its initial (identity) statistics: "none" here.
+        depth_norm, motion_norm: normalisation in the pre-activation blocks ("batch": scale and
+            shift, "batch-shift": shift only, "group", "none"). DeepV2D's depth network uses batch
+            (re)normalisation with scale and shift: "batch". Its motion encoder uses TF-slim's
+            default batch norm, a shift and no scale ("batch-shift"), trained with batch
+            statistics in stage 1 and frozen (running statistics, shift not trained) in stage 2
+            and at inference (the training stages' ``motion_bn`` does that).
         bn_momentum: running-statistics momentum of batch norm (DeepV2D: decay 0.995).
         motion_stem_dim, motion_stem_blocks, motion_feature_dim, motion_encoder_blocks: the motion
             feature encoder (as the depth encoder's stem, then a 1x1 conv to ``motion_feature_dim``).
+        pose_stack_frames: the pose-initialisation CNN reads all N frames stacked (``3 N``
+            channels) and regresses the ``N - 1`` motions at once (DeepV2D's KITTI
+            ``STACK_FRAMES``; N must then equal ``frames``); False: one pair at a time (any N).
         pose_dims: widths of the pose-initialisation CNN's stride-2 stages.
         pose_fc_dim: width of the layer that reads the pooled ``pose_grid`` map.
         pose_grid: the last pose feature map is average-pooled to this size (DeepV2D's map at
@@ -67,6 +86,9 @@ class ModelConfig:
         lambda_ep, lambda_lm: damping ``lambda_ep I + lambda_lm diag(H)``.
         detach_updates: cut the gradient between successive Flow-SE3 updates (DeepV2D does), so
             each update learns from its own loss term.
+        clip_gn_gradients: in the backward pass, zero the NaN gradients and those above 1e-3 in
+            magnitude at the Gauss-Newton solve's targets and weights (DeepV2D's
+            ``clip_dangerous_gradients``); the forward pass is unchanged.
     """
 
     # input
@@ -96,6 +118,7 @@ class ModelConfig:
     hg2d_levels: int = 4
     hg2d_expand: int = 64
     feature_dim: int = 32
+    volume_mode: str = "avg"
     volume_dim: int = 32
     hg3d_count: int = 2
     hg3d_levels: int = 4
@@ -108,7 +131,8 @@ class ModelConfig:
     motion_stem_blocks: int = 3
     motion_feature_dim: int = 64
     motion_encoder_blocks: int = 4
-    motion_norm: str = "none"
+    motion_norm: str = "batch-shift"
+    pose_stack_frames: bool = False
     pose_dims: tuple[int, ...] = (32, 64, 128, 256, 256, 256)
     pose_fc_dim: int = 512
     pose_grid: tuple[int, int] = (2, 9)
@@ -120,6 +144,7 @@ class ModelConfig:
     lambda_ep: float = 100.0
     lambda_lm: float = 1e-4
     detach_updates: bool = True
+    clip_gn_gradients: bool = True
 
     def __post_init__(self) -> None:
         # JSON turns tuples into lists: accept them and store tuples, so configs compare equal
@@ -173,6 +198,8 @@ class ModelConfig:
         need(self.uncertainty_layers >= 2, f"uncertainty_layers: expected >= 2, got {self.uncertainty_layers}")
         need(self.depth_norm in NORMS, f"depth_norm: expected one of {NORMS}, got {self.depth_norm!r}")
         need(self.motion_norm in NORMS, f"motion_norm: expected one of {NORMS}, got {self.motion_norm!r}")
+        need(self.volume_mode in VOLUME_MODES,
+             f"volume_mode: expected one of {VOLUME_MODES}, got {self.volume_mode!r}")
         need(0 < self.bn_momentum <= 1, f"bn_momentum: expected in (0, 1], got {self.bn_momentum}")
         need(len(self.pose_dims) >= 2 and min(self.pose_dims) >= 1,
              f"pose_dims: expected >= 2 positive widths, got {self.pose_dims}")
@@ -222,15 +249,24 @@ class ModelConfig:
     def preset(cls, name: str) -> ModelConfig:
         """Named configurations.
 
-        - ``"paper"``: DeepV2D's KITTI networks (192 x 1088, N = 5, D = 32, L = 32, two 2D and two
-          3D hourglasses of 4 levels, avg view pooling) plus the uncertainty head, about 46 M
-          parameters.
-        - ``"cpu"``: the same structure at 64 x 192 with reduced widths and one hourglass level
+        - ``"paper"``: the networks as the paper's text describes them (192 x 1088, N = 5, D = 32,
+          L = 32, two 2D and two 3D hourglasses of 4 levels, average pooling over the pairs, a
+          pairwise pose regressor) plus the uncertainty head, about 46 M parameters. This is the
+          structure of DeepV2D's NYU model at the KITTI size, not DeepV2D's KITTI model.
+        - ``"deepv2d-kitti"``: DeepV2D's KITTI model (``cfgs/kitti.yaml``): the views concatenated
+          into the cost volume (5 x 32 = 160 channels, a 3x3x3 conv to 48, hourglasses of width
+          48 adding 48 per level) and one pose regressor on the 5 stacked frames; motion
+          13,896,124 and depth 36,652,018 parameters as DeepV2D's, plus the uncertainty head
+          (``replace(uncertainty_head=False)`` is exactly DeepV2D). N is fixed to 5.
+        - ``"cpu"``: the paper structure at 64 x 192 with reduced widths and one hourglass level
           less, sized so that one training step takes a fraction of a second on 2 CPU cores
-          (docs/model.md gives the measured times).
+          (docs/model.md gives the measured times); its motion encoder has no batch norm.
         """
         if name == "paper":
             return cls()
+        if name == "deepv2d-kitti":
+            return cls(volume_mode="concat", volume_dim=48, hg3d_expand=48, head_dim=32,
+                       uncertainty_dim=32, pose_stack_frames=True)
         if name == "cpu":
             return cls(
                 height=64, width=192, frames=5,
@@ -238,11 +274,12 @@ class ModelConfig:
                 depth_stem_dim=16, depth_encoder_dim=32, hg2d_levels=3, hg2d_expand=16,
                 feature_dim=16, volume_dim=16, hg3d_levels=3, hg3d_expand=8, head_dim=16,
                 bn_momentum=0.05,
+                motion_norm="none",
                 motion_stem_dim=16, motion_feature_dim=32,
                 pose_dims=(16, 32, 48, 64, 64, 64), pose_fc_dim=128, pose_grid=(1, 2),
                 flow_dims=(16, 32, 48, 64, 96),
             )
-        raise ValueError(f"ModelConfig.preset: unknown preset {name!r}, expected 'paper' or 'cpu'")
+        raise ValueError(f"ModelConfig.preset: unknown preset {name!r}, expected 'paper', 'deepv2d-kitti' or 'cpu'")
 
     def replace(self, **changes: Any) -> ModelConfig:
         """``dataclasses.replace(self, **changes)``."""

@@ -65,6 +65,10 @@ class DeepV2cD(nn.Module):
         B, N, _, H, W = images.shape
         if N < 2:
             raise ValueError(f"images: a clip needs at least 2 frames, got {N}")
+        fixed_n = self.config.volume_mode == "concat" or self.config.pose_stack_frames
+        if fixed_n and N != self.config.frames:
+            raise ValueError(f"images: this model (volume_mode {self.config.volume_mode!r}, pose_stack_frames "
+                             f"{self.config.pose_stack_frames}) takes exactly {self.config.frames} frames, got {N}")
         m = self.config.size_multiple
         if H % m or W % m:
             raise ValueError(

@@ -2,7 +2,8 @@
 
     features  F_i = encoder(I_i)                        [B, N, L, H/4, W/4]   (2D hourglasses)
     volume    C_j = [F_key, Phi(F_j, Psi_kj(x, z_d))]   [B, N-1, 2L, D, H/4, W/4]
-    matching  C   = mean_j res3d(conv1x1(C_j))          [B, C, D, H/4, W/4]   (view pooling)
+    matching  C   = mean_j res3d(conv1x1(C_j))          [B, C, D, H/4, W/4]   (volume_mode "avg")
+          or  C   = res3d(conv3x3x3([F_key, Phi(F_1), .., Phi(F_N-1)]))      (volume_mode "concat")
     regularise with stacked 3D hourglasses; after each one a depth head gives logits [B, D, H, W],
     P = softmax_D(logits), Z = sum_d P(z_d) z_d (soft-argmax); beside the last head the uncertainty
     head gives f and sigma = s (1 - f) + eps; the entropy of the last P is the baseline uncertainty.
@@ -46,7 +47,8 @@ class DepthEncoder(nn.Module):
 
 
 class DepthNetwork(nn.Module):
-    """The depth network of DeepV2cD (DeepV2D's avg-pooling stereo network plus the uncertainty head).
+    """The depth network of DeepV2cD: DeepV2D's stereo network (average pooling over the pairs or
+    concatenated views, ``volume_mode``) plus the uncertainty head.
 
     Args:
         cfg: the model configuration.
@@ -65,7 +67,10 @@ class DepthNetwork(nn.Module):
         self.cfg = cfg
         norm, mom = cfg.depth_norm, cfg.bn_momentum
         self.encoder = DepthEncoder(cfg)
-        self.pair_embed = Conv3d(2 * cfg.feature_dim, cfg.volume_dim, 1)
+        if cfg.volume_mode == "avg":
+            self.pair_embed = Conv3d(2 * cfg.feature_dim, cfg.volume_dim, 1)
+        else:  # DeepV2D's KITTI network: one 3x3x3 conv (no norm) on all N views' features
+            self.views_embed = Conv3d(cfg.frames * cfg.feature_dim, cfg.volume_dim, 3, padding=1)
         self.pair_conv1 = PreActConv(cfg.volume_dim, cfg.volume_dim, 3, norm, momentum=mom)
         self.pair_conv2 = PreActConv(cfg.volume_dim, cfg.volume_dim, 3, norm, momentum=mom)
         self.hourglasses = nn.ModuleList(
@@ -105,9 +110,19 @@ class DepthNetwork(nn.Module):
 
         K4 = scale_intrinsics(intrinsics.to(feats.dtype), 0.25)
         volume = pairwise_cost_volume(feats, poses, K4, self.depth_values)  # [B, N-1, 2L, D, h, w]
-        v = self.pair_embed(volume.flatten(0, 1))
-        v = v + self.pair_conv2(self.pair_conv1(v))
-        v = v.view(B, N - 1, *v.shape[1:]).mean(1)  # view pooling: any N, order-free
+        if self.cfg.volume_mode == "avg":
+            v = self.pair_embed(volume.flatten(0, 1))
+            v = v + self.pair_conv2(self.pair_conv1(v))
+            v = v.view(B, N - 1, *v.shape[1:]).mean(1)  # view pooling: any N, order-free
+        else:
+            if N != self.cfg.frames:
+                raise ValueError(f"images: volume_mode 'concat' needs exactly frames = {self.cfg.frames} frames, "
+                                 f"got {N}")
+            L = feats.shape[2]
+            # [F_key, Phi(F_1), ..., Phi(F_N-1)]: N L channels, frame-major (DeepV2D's backproject_cat)
+            views = torch.cat([volume[:, 0, :L], volume[:, :, L:].flatten(1, 2)], dim=1)
+            v = self.views_embed(views)
+            v = v + self.pair_conv2(self.pair_conv1(v))
 
         logits, depths = [], []
         for hourglass, head in zip(self.hourglasses, self.heads):

@@ -17,16 +17,43 @@ import torch.nn.functional as F
 from torch import nn
 
 
+class ShiftBatchNorm(nn.Module):
+    """Batch norm with a learned shift and no scale: ``(x - mean) / sqrt(var + eps) + beta``.
+
+    TF-slim's ``batch_norm`` default (``center=True, scale=False``), which DeepV2D's motion encoder
+    uses: ``channels`` parameters instead of ``2 * channels``.
+
+    Example:
+        >>> bn = ShiftBatchNorm(4, dims=2).train()
+        >>> y = bn(torch.randn(8, 4, 5, 5) * 3 + 2)
+        >>> bool(y.mean((0, 2, 3)).abs().max() < 1e-5), sum(p.numel() for p in bn.parameters())
+        (True, 4)
+    """
+
+    def __init__(self, channels: int, dims: int = 2, eps: float = 1e-5, momentum: float = 0.1) -> None:
+        super().__init__()
+        cls = nn.BatchNorm2d if dims == 2 else nn.BatchNorm3d
+        self.norm = cls(channels, eps=eps, momentum=momentum, affine=False)
+        self.bias = nn.Parameter(torch.zeros(channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shape = (1, -1) + (1,) * (x.dim() - 2)
+        return self.norm(x) + self.bias.view(shape)
+
+
 def norm_layer(kind: str, channels: int, dims: int, momentum: float = 0.1) -> nn.Module:
-    """A normalisation layer for ``dims``-D feature maps: ``"batch"``, ``"group"`` or ``"none"``."""
+    """A normalisation layer for ``dims``-D feature maps: ``"batch"`` (scale and shift),
+    ``"batch-shift"`` (shift only, TF-slim's default), ``"group"`` or ``"none"``."""
     if kind == "batch":
         return (nn.BatchNorm2d if dims == 2 else nn.BatchNorm3d)(channels, eps=1e-5, momentum=momentum)
+    if kind == "batch-shift":
+        return ShiftBatchNorm(channels, dims, eps=1e-5, momentum=momentum)
     if kind == "group":
         groups = next(g for g in (8, 4, 2, 1) if channels % g == 0)
         return nn.GroupNorm(groups, channels)
     if kind == "none":
         return nn.Identity()
-    raise ValueError(f"norm: expected 'batch', 'group' or 'none', got {kind!r}")
+    raise ValueError(f"norm: expected 'batch', 'batch-shift', 'group' or 'none', got {kind!r}")
 
 
 # PyTorch's CPU backend runs a 3D convolution through oneDNN only when the batch is > 1 or

@@ -22,6 +22,7 @@ from torch import nn
 
 from .._checks import check_intrinsics, check_shape
 from ..geometry import frame_graph, pose_update, relative_pose, reproject, sample, scale_intrinsics, se3_exp
+from ..geometry.gradients import clip_dangerous_gradients
 from .config import ModelConfig
 from .flow_net import ResidualFlowNet
 from .layers import Stem
@@ -171,7 +172,10 @@ class MotionNetwork(nn.Module):
 
             target = coords + flow
             weight = torch.sigmoid(logits) * valid[..., None].to(logits.dtype)
-            poses = pose_update(g, Z, target, weight, K4, mode=mode, steps=self.cfg.gn_steps,
+            t_gn, w_gn = target, weight
+            if self.cfg.clip_gn_gradients:  # DeepV2D's guard on the inputs of the solve
+                t_gn, w_gn = clip_dangerous_gradients(target), clip_dangerous_gradients(weight)
+            poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
                                 lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
 
             T_new = relative_pose(poses[:, ii], poses[:, jj]).reshape(B * E, 4, 4)

@@ -5,7 +5,9 @@ Each pair (keyframe, frame j) is stacked into 6 channels at half resolution; str
 64x; the last map is average-pooled to ``pose_grid`` and read by a conv covering the whole grid
 (DeepV2D's "valid" conv over its 2 x 9 map at 192 x 1088), then a 1x1 conv gives 6 numbers scaled
 by ``pose_scale`` (0.01): a tangent vector ``[v, w]``, so ``g_j = exp(xi_j)`` (keyframe identity).
-Pairwise, so any N works.
+Pairwise, so any N works. With ``pose_stack_frames`` (DeepV2D's KITTI model) the CNN reads all N
+frames stacked (3 N channels) and its last conv gives the ``6 (N - 1)`` numbers at once; N is then
+fixed to ``frames``.
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ class PoseRegressor(nn.Module):
         super().__init__()
         dims = cfg.pose_dims
         layers: list[nn.Module] = []
-        cin = 6
+        self.stack = cfg.pose_stack_frames
+        self.frames = cfg.frames
+        cin = 3 * cfg.frames if self.stack else 6
         for stage, dim in enumerate(dims):
             layers.append(_conv(cin, dim, (7, 7) if stage == 0 else (3, 3), stride=2))
             if stage == 0:
@@ -50,7 +54,7 @@ class PoseRegressor(nn.Module):
         self.convs = nn.ModuleList(layers)
         self.grid = tuple(cfg.pose_grid)
         self.fc = nn.Conv2d(cin, cfg.pose_fc_dim, self.grid)
-        self.out = nn.Conv2d(cfg.pose_fc_dim, 6, 1)
+        self.out = nn.Conv2d(cfg.pose_fc_dim, 6 * (cfg.frames - 1) if self.stack else 6, 1)
         self.scale = cfg.pose_scale
         he_init(self)
         # the last layer starts near zero: the first initial poses are close to the identity
@@ -59,8 +63,13 @@ class PoseRegressor(nn.Module):
     def tangents(self, images: torch.Tensor) -> torch.Tensor:
         """``[B, N-1, 6]`` tangent vectors ``xi_j`` of frames 1..N-1 relative to the keyframe."""
         B, N, C, H, W = images.shape
-        key = images[:, :1].expand(B, N - 1, C, H, W)
-        x = torch.cat([key, images[:, 1:]], dim=2).reshape(B * (N - 1), 2 * C, H, W)
+        if self.stack:
+            if N != self.frames:
+                raise ValueError(f"images: pose_stack_frames needs exactly frames = {self.frames} frames, got {N}")
+            x = images.reshape(B, N * C, H, W)  # keyframe first, then the others
+        else:
+            key = images[:, :1].expand(B, N - 1, C, H, W)
+            x = torch.cat([key, images[:, 1:]], dim=2).reshape(B * (N - 1), 2 * C, H, W)
         x = F.avg_pool2d(x, 2, ceil_mode=True)  # half resolution (area resize)
         for conv in self.convs:
             x = F.relu(conv(x))

@@ -5,6 +5,13 @@ over training, the depth the model itself predicted for that clip the last time 
 (DeepV2D's schedule). Entries are float16 ``.npy`` files, one per clip and write, named by the clip
 key and the step that wrote them; the index (key -> file) is part of every training checkpoint, so
 a resumed run sees exactly the entries an uninterrupted run would have seen at that step.
+
+Entries are stored in the clip's **original geometry**: augmentation may mirror a clip
+(``meta["flipped"]``), so a prediction made on the mirrored view is un-flipped before it is written
+(:func:`to_original_geometry`) and flipped again when it is fed to a mirrored view
+(:func:`to_clip_geometry`). Motion augmentation (still frames, rotated neighbours) never changes the
+keyframe, so the keyframe depth needs no other change. Either way the depth the motion network gets
+lines up with the images it sees.
 """
 
 from __future__ import annotations
@@ -28,6 +35,29 @@ def clip_key(meta: dict) -> str:
     return hashlib.sha1(raw.encode()).hexdigest()[:20]
 
 
+def _is_flipped(meta: dict) -> bool:
+    return bool(meta.get("flipped", False)) if isinstance(meta, dict) else False
+
+
+def to_original_geometry(depth: torch.Tensor, meta: dict) -> torch.Tensor:
+    """A keyframe depth ``[H, W]`` predicted on the (possibly mirrored) clip, in the clip's original view."""
+    return depth.flip(-1) if _is_flipped(meta) else depth
+
+
+def to_clip_geometry(depth: torch.Tensor, meta: dict) -> torch.Tensor:
+    """A cached depth ``[H, W]`` (original view) in the geometry of the augmented clip ``meta`` describes.
+
+    Example:
+        >>> d = torch.arange(6.0).view(2, 3)
+        >>> to_clip_geometry(d, {"flipped": True})
+        tensor([[2., 1., 0.],
+                [5., 4., 3.]])
+        >>> torch.equal(to_clip_geometry(to_original_geometry(d, {"flipped": True}), {"flipped": True}), d)
+        True
+    """
+    return depth.flip(-1) if _is_flipped(meta) else depth
+
+
 class PredictionCache:
     """Depth predictions by clip key, stored under ``root``.
 
@@ -48,7 +78,7 @@ class PredictionCache:
         return key in self.index
 
     def get(self, key: str) -> torch.Tensor | None:
-        """The cached depth ``[H, W]`` (float32, metres) or None."""
+        """The cached depth ``[H, W]`` (float32, metres, the clip's original geometry) or None."""
         name = self.index.get(key)
         if name is None:
             return None
@@ -60,7 +90,7 @@ class PredictionCache:
         return torch.from_numpy(np.load(path).astype(np.float32))
 
     def put(self, key: str, depth: torch.Tensor, step: int) -> None:
-        """Store ``depth [H, W]`` (metres) for ``key`` as written at ``step``.
+        """Store ``depth [H, W]`` (metres, the clip's original geometry) for ``key`` as written at ``step``.
 
         The previous file of ``key`` stays on disk until :meth:`prune`: the last checkpoint's index
         may still name it.
@@ -81,3 +111,10 @@ class PredictionCache:
                 path.unlink(missing_ok=True)
                 removed += 1
         return removed
+
+
+def store_predictions(cache: PredictionCache, metas: list[dict], depths: torch.Tensor, step: int) -> None:
+    """Store a batch's predicted keyframe depths ``[B, H, W]`` (metres, the augmented clips' geometry)
+    under each clip's key, in the clip's original geometry."""
+    for b, meta in enumerate(metas):
+        cache.put(clip_key(meta), to_original_geometry(depths[b], meta), step)

@@ -27,6 +27,15 @@ from ..losses import LossWeights
 
 STAGE_KINDS = ("motion", "joint")
 MODES = ("supervised", "semi")
+MOTION_BN = ("auto", "train", "frozen")
+OPTIMIZERS = ("rmsprop-tf", "rmsprop", "adam")
+# settings of earlier versions, and what replaced them (a clear error instead of "unknown setting")
+REMOVED = {
+    "gt_pose_fraction": "the depth network always gets the predicted poses; pose_grad_after sets when the depth "
+                        "loss starts to reach the motion network (depth_gt_poses: true feeds ground-truth poses)",
+    "gt_depth_start": "replaced by gt_depth_decay_steps (probability min(1, 2 * 0.02^(t / T)), as DeepV2D)",
+    "gt_depth_end": "replaced by gt_depth_decay_steps (probability min(1, 2 * 0.02^(t / T)), as DeepV2D)",
+}
 
 
 @dataclass
@@ -46,14 +55,27 @@ class StageConfig:
             which the prediction cache needs.
         steps: optimiser steps of this stage.
         batch_size: clips per step (per process under torchrun).
-        lr_depth, lr_motion: RMSProp learning rates (paper: 1e-3 and 1e-4).
-        lr_decay_at, lr_decay: both rates are multiplied by ``lr_decay`` after this fraction of the
-            stage's steps (paper: x0.2 at 80 %).
-        gt_pose_fraction: in a joint stage, the depth network gets ground-truth poses for this
-            fraction of the steps, then the predicted ones.
-        gt_depth_start, gt_depth_end: probability that the motion network gets ground-truth depth
-            rather than the cached prediction, decaying linearly over the stage.
-        pose_noise: stage-1 pose perturbation ``exp(delta * N(0, 1))``, delta per tangent coordinate.
+        lr_depth, lr_motion: learning rates (DeepV2D: 1e-3 and 0.1 x that, 1e-4).
+        lr_decay, lr_decay_at, lr_decay_every: step schedule of both rates. With
+            ``lr_decay_every`` = K > 0 the rates are multiplied by ``lr_decay`` every K steps
+            (DeepV2D's stage 1: x0.5 every 5000 steps); with K = 0, once, after the fraction
+            ``lr_decay_at`` of the stage (DeepV2D's stage 2: x0.2 at 80 %).
+        pose_grad_after: in a joint stage, the depth network always gets the poses the motion
+            network just predicted; for the first ``pose_grad_after`` steps of the stage the depth
+            loss's gradient is stopped at those poses, after that it reaches the motion network
+            (end-to-end training). DeepV2D's ``GT_POSE_ITERS``: 10000.
+        depth_gt_poses: feed the ground-truth poses to the depth network instead (an option for
+            experiments; DeepV2D never does, and no shipped config does).
+        gt_depth_decay_steps: T of the probability ``min(1, 2 * 0.02^(t / T))`` that, at step t of
+            a supervised joint stage, the motion network gets the (filled) ground-truth depth
+            rather than the depth cached for the clip (one draw per step, as DeepV2D).
+            None = ``0.8 * steps``, DeepV2D's (its learning-rate decay step).
+        pose_noise: perturbation ``exp(delta * N(0, 1))`` of the motion network's initial poses,
+            delta per tangent coordinate ``[v, w]`` (internal unit), in both stage kinds as DeepV2D.
+        motion_bn: batch norm of the motion encoder (``ModelConfig.motion_norm`` "batch" or
+            "batch-shift"): ``"train"`` (batch statistics, parameters trained), ``"frozen"``
+            (running statistics, parameters not trained) or ``"auto"``: trained in motion stages,
+            frozen in joint stages (DeepV2D's ``bn_is_training``).
         mode: ``"supervised"`` or ``"semi"`` (photometric + pose losses, no depth ground truth).
     """
 
@@ -70,11 +92,23 @@ class StageConfig:
     lr_motion: float = 1e-4
     lr_decay_at: float = 0.8
     lr_decay: float = 0.2
-    gt_pose_fraction: float = 0.1
-    gt_depth_start: float = 1.0
-    gt_depth_end: float = 0.2
+    lr_decay_every: int = 0
+    pose_grad_after: int = 10000
+    depth_gt_poses: bool = False
+    gt_depth_decay_steps: int | None = None
     pose_noise: tuple[float, ...] = (0.01, 0.01, 0.05, 0.005, 0.02, 0.005)
+    motion_bn: str = "auto"
     mode: str = "supervised"
+
+    @property
+    def motion_bn_frozen(self) -> bool:
+        """Whether the motion encoder's batch norm is frozen in this stage."""
+        return self.motion_bn == "frozen" or (self.motion_bn == "auto" and self.kind == "joint")
+
+    @property
+    def gt_depth_decay(self) -> int:
+        """T of the ground-truth-depth probability (``0.8 * steps`` unless set)."""
+        return self.gt_depth_decay_steps if self.gt_depth_decay_steps is not None else max(int(0.8 * self.steps), 1)
 
     def validate(self, where: str) -> None:
         if self.kind not in STAGE_KINDS:
@@ -91,9 +125,17 @@ class StageConfig:
             check_options(self.data, self.data_options)
         except ValueError as exc:
             raise ValueError(f"{where}.{exc}") from None
-        for name in ("gt_pose_fraction", "gt_depth_start", "gt_depth_end", "lr_decay_at"):
+        for name in ("lr_decay_at",):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")
+        if self.lr_decay <= 0 or self.lr_decay_every < 0 or self.pose_grad_after < 0:
+            raise ValueError(f"{where}: lr_decay must be > 0, lr_decay_every and pose_grad_after >= 0, got "
+                             f"{self.lr_decay}, {self.lr_decay_every}, {self.pose_grad_after}")
+        if self.gt_depth_decay_steps is not None and self.gt_depth_decay_steps < 1:
+            raise ValueError(f"{where}.gt_depth_decay_steps: expected a positive step count or null, "
+                             f"got {self.gt_depth_decay_steps}")
+        if self.motion_bn not in MOTION_BN:
+            raise ValueError(f"{where}.motion_bn: expected one of {MOTION_BN}, got {self.motion_bn!r}")
 
 
 @dataclass
@@ -134,8 +176,13 @@ class TrainConfig:
         loss: :class:`~deepv2cd.losses.LossWeights` overrides.
         augment: augmentation settings.
         seed: seeds everything; with ``deterministic`` a resumed run ends with the same weights.
-        optimizer: ``"rmsprop"`` (the paper's) or ``"adam"``.
-        grad_clip: element-wise gradient clipping bound (paper: 1).
+        optimizer: ``"rmsprop-tf"`` (DeepV2D's: TensorFlow's RMSProp, decay 0.9, epsilon 1e-10
+            inside the square root, mean square initialised to 1; :class:`~deepv2cd.train.optim.TFRMSprop`),
+            ``"rmsprop"`` (PyTorch's) or ``"adam"``.
+        grad_clip: element-wise gradient clipping bound (DeepV2D: 1).
+        weight_regularization: add the L2 terms DeepV2D attaches to its layers (0.5 * 5e-4 * |W|^2
+            on the residual-flow network's kernels, 0.5 * 5e-5 * |W|^2 on every other conv
+            kernel). DeepV2D attaches them but never adds them to its loss, so its value is False.
         checkpoint_every: save a resumable checkpoint every K steps (and at exit).
         val_every: validate every K steps (0 = only at the end of each stage).
         val_clips: clips of the held-out validation split.
@@ -154,8 +201,9 @@ class TrainConfig:
     loss: LossWeights = field(default_factory=LossWeights)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     seed: int = 0
-    optimizer: str = "rmsprop"
+    optimizer: str = "rmsprop-tf"
     grad_clip: float = 1.0
+    weight_regularization: bool = False
     checkpoint_every: int = 200
     val_every: int = 0
     val_clips: int = 16
@@ -171,8 +219,8 @@ class TrainConfig:
             raise ValueError("stages: a run needs at least one stage")
         for i, stage in enumerate(self.stages):
             stage.validate(f"stages.{i}")
-        if self.optimizer not in ("rmsprop", "adam"):
-            raise ValueError(f"optimizer: expected 'rmsprop' or 'adam', got {self.optimizer!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer: expected one of {OPTIMIZERS}, got {self.optimizer!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.checkpoint_every < 1 or self.log_every < 1:
@@ -226,6 +274,8 @@ def _build(cls, data: Any, where: str):
     for key, value in data.items():
         path = f"{where}.{key}" if where else key
         if key not in known:
+            if key in REMOVED and cls is StageConfig:
+                raise ValueError(f"{path}: no longer a setting: {REMOVED[key]}")
             raise ValueError(f"{path}: unknown setting (known: {', '.join(sorted(known))})")
         kwargs[key] = _coerce(hints[key], value, path)
     return cls(**kwargs)

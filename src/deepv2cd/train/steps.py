@@ -1,12 +1,22 @@
 """One training step of each stage: inputs, forward pass and loss (DESIGN.md section 5.2).
 
-Stage 1 (``motion``): the motion network alone, fed the (filled) ground-truth depth, its initial
-poses perturbed by ``exp(delta * N(0, 1))``; loss ``L_flow`` (+ DeepV2D's two small terms).
+Both stages perturb the motion network's initial poses by ``exp(delta * N(0, 1))`` (DeepV2D's
+``DELTA``).
 
-Stage 2 (``joint``): the motion network gets the ground-truth depth with a probability that decays
-over the stage, otherwise the depth predicted for that clip in the previous epoch (the prediction
-cache); the depth network gets the ground-truth poses for the first ``gt_pose_fraction`` of the
-stage, then the poses the motion network just predicted; loss ``L_spvd`` (or ``L_semi``).
+Stage 1 (``motion``): the motion network alone, fed the (filled) ground-truth depth; loss
+``L_flow`` (+ DeepV2D's two small terms).
+
+Stage 2 (``joint``), as DeepV2D's ``trainer.py``:
+
+- the motion network's input depth: in a supervised stage the filled ground truth with probability
+  ``min(1, 2 * 0.02^(t / T))`` (one draw per step), otherwise the depth predicted for the clip the
+  last time it was seen (the prediction cache, ground truth where it holds none); in a
+  semi-supervised stage never the ground truth: the cached prediction, else the depth network's
+  current prediction from the known poses;
+- the depth network gets the poses the motion network just predicted; for the first
+  ``pose_grad_after`` steps the depth loss's gradient is stopped at them, then it reaches the
+  motion network (``depth_gt_poses`` feeds ground-truth poses instead, an explicit option);
+- loss ``L_spvd`` (or ``L_semi``, which reads no depth ground truth).
 """
 
 from __future__ import annotations
@@ -18,8 +28,9 @@ import torch
 from .. import losses as L
 from ..data.clip import Clip
 from ..models.outputs import scale_translation
-from .cache import PredictionCache, clip_key
+from .cache import PredictionCache, clip_key, to_clip_geometry
 from .config import StageConfig, TrainConfig
+from .optim import l2_weight_terms
 
 
 @dataclass
@@ -42,18 +53,80 @@ def motion_input_depth(batch: Clip) -> torch.Tensor:
     return L.fill_depth(batch.depth)
 
 
-def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen: torch.Generator) -> StepResult:
-    """Stage 1: motion network alone on ground-truth depth with perturbed initial poses."""
-    cfg = model.config
-    s = cfg.depth_scale
+def gt_depth_probability(step: int, decay_steps: int) -> float:
+    """DeepV2D's ``min(1, 2 * 0.02^(t / T))``: 1 until ``t = 0.177 T``, 0.04 at ``t = T``.
+
+    Example:
+        >>> gt_depth_probability(0, 100), round(gt_depth_probability(100, 100), 4)
+        (1.0, 0.04)
+    """
+    return min(1.0, 2.0 * 0.02 ** (step / decay_steps))
+
+
+def pose_perturbation(batch: Clip, stage: StageConfig, gen: torch.Generator) -> torch.Tensor:
+    """``[B, N, 6]`` tangent noise ``delta * N(0, 1)`` for the motion network's initial poses."""
     B, N = batch.images.shape[:2]
     noise = torch.randn(B, N, 6, generator=gen) * torch.tensor(stage.pose_noise)
+    return noise.to(batch.images.device)
+
+
+def _regularization(model, config: TrainConfig, parts: dict, modules=None) -> torch.Tensor:
+    if not config.weight_regularization:
+        return torch.zeros((), device=next(model.parameters()).device)
+    reg = l2_weight_terms(model, modules=modules)
+    parts["l2"] = float(reg.detach())
+    return reg
+
+
+def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen: torch.Generator) -> StepResult:
+    """Stage 1: motion network alone on ground-truth depth with perturbed initial poses."""
+    s = model.config.depth_scale
     depth_in = motion_input_depth(batch)
     out = model.motion_only(batch.images, depth_in, None, batch.intrinsics,
-                            pose_perturbation=noise.to(batch.images.device)).motion[0]
+                            pose_perturbation=pose_perturbation(batch, stage, gen)).motion[0]
     poses_gt = scale_translation(batch.poses, s)
     loss, parts = L.motion_supervised_loss([out], poses_gt, _downsample(depth_in * s), config.loss)
+    loss = loss + _regularization(model, config, parts, [model.motion])
     return StepResult(loss=loss, parts=parts)
+
+
+def motion_network_depth(model, batch: Clip, stage: StageConfig, step: int, gen: torch.Generator,
+                         cache: PredictionCache | None) -> tuple[torch.Tensor, dict[str, float]]:
+    """The keyframe depth (metres, ``[B, H, W]``) the motion network gets in a joint stage.
+
+    Cached depths are stored in the clip's original geometry and brought into the augmented
+    clip's (a mirrored clip gets its mirrored prediction).
+    """
+    B = batch.images.shape[0]
+    device = batch.images.device
+    cached: list[torch.Tensor | None] = [None] * B
+    if cache is not None:
+        for b in range(B):
+            meta = _meta(batch, b)
+            entry = cache.get(clip_key(meta))
+            if entry is not None and entry.shape == batch.images.shape[-2:]:
+                cached[b] = to_clip_geometry(entry, meta).to(device)
+    n_cached = sum(c is not None for c in cached)
+
+    if stage.mode == "semi":
+        # no depth ground truth: the model's own depth, cached or predicted now from the known poses
+        missing = [b for b in range(B) if cached[b] is None]
+        if missing:
+            with torch.no_grad():
+                idx = torch.tensor(missing, device=device)
+                now = model.depth_only(batch.images[idx], batch.poses[idx], batch.intrinsics[idx]).depth[0]
+                now = now.depth / model.config.depth_scale
+            for k, b in enumerate(missing):
+                cached[b] = now[k]
+        return torch.stack(cached), {"cache_used": float(n_cached), "gt_depth_input": 0.0}
+
+    # supervised: one draw per step (DeepV2D), ground truth where the cache holds nothing
+    use_gt = bool(torch.rand((), generator=gen) < gt_depth_probability(step, stage.gt_depth_decay))
+    filled = motion_input_depth(batch)
+    if use_gt or n_cached == 0:
+        return filled, {"cache_used": 0.0, "gt_depth_input": 1.0}
+    depth = torch.stack([cached[b] if cached[b] is not None else filled[b] for b in range(B)])
+    return depth, {"cache_used": float(n_cached), "gt_depth_input": 0.0}
 
 
 def joint_step(
@@ -62,53 +135,45 @@ def joint_step(
     stage: StageConfig,
     config: TrainConfig,
     gen: torch.Generator,
-    progress: float,
+    step: int,
     cache: PredictionCache | None,
 ) -> StepResult:
     """Stage 2: both networks on the combined loss.
 
     Args:
-        progress: fraction of the stage done, in [0, 1] (drives the two schedules).
-        cache: the prediction cache (None = always ground-truth depth for the motion network).
+        step: the step within the stage (drives the two schedules).
+        cache: the prediction cache (None = no cached depth).
     """
-    cfg = model.config
-    s = cfg.depth_scale
-    B = batch.images.shape[0]
-    device = batch.images.device
-
-    # motion input: ground truth with a decaying probability, else last epoch's prediction
-    p_gt = stage.gt_depth_start + (stage.gt_depth_end - stage.gt_depth_start) * progress
-    depth_gt_filled = motion_input_depth(batch)
-    depth_in = depth_gt_filled.clone()
-    used_cache = 0
-    if cache is not None:
-        for b in range(B):
-            if torch.rand((), generator=gen) >= p_gt:
-                cached = cache.get(clip_key(_meta(batch, b)))
-                if cached is not None and cached.shape == depth_in.shape[1:]:
-                    depth_in[b] = cached.to(device)
-                    used_cache += 1
-    motion = model.motion_only(batch.images, depth_in, None, batch.intrinsics).motion[0]
+    s = model.config.depth_scale
+    depth_in, parts_in = motion_network_depth(model, batch, stage, step, gen, cache)
+    motion = model.motion_only(batch.images, depth_in, None, batch.intrinsics,
+                               pose_perturbation=pose_perturbation(batch, stage, gen)).motion[0]
 
     poses_gt = scale_translation(batch.poses, s)
-    use_gt_poses = progress < stage.gt_pose_fraction
+    pose_grad = step >= stage.pose_grad_after and not stage.depth_gt_poses
+    if stage.depth_gt_poses:
+        depth_poses = poses_gt
+    elif pose_grad:
+        depth_poses = motion.final_poses  # end to end: the depth loss trains the motion network too
+    else:
+        depth_poses = motion.final_poses.detach()  # DeepV2D's stop_gradient before GT_POSE_ITERS
     # depth_only takes metres; motion.final_poses is in the internal unit
-    depth_poses_m = batch.poses if use_gt_poses else scale_translation(motion.final_poses.detach(), 1.0 / s)
-    depth = model.depth_only(batch.images, depth_poses_m, batch.intrinsics).depth[0]
-    depth_poses = scale_translation(depth_poses_m, s)
+    depth = model.depth_only(batch.images, scale_translation(depth_poses, 1.0 / s), batch.intrinsics).depth[0]
 
-    gt = supervision_depth(batch) * s
     if stage.mode == "supervised":
+        gt = supervision_depth(batch) * s
         loss_d, parts_d = L.depth_supervised_loss([depth], gt, batch.images[:, 0], config.loss,
-                                                  focal=cfg.uncertainty_head)
-        loss_m, parts_m = L.motion_supervised_loss([motion], poses_gt, _downsample(depth_gt_filled * s), config.loss)
+                                                  focal=model.config.uncertainty_head)
+        filled = motion_input_depth(batch) * s
+        loss_m, parts_m = L.motion_supervised_loss([motion], poses_gt, _downsample(filled), config.loss)
         loss = loss_d + loss_m
         parts = {**parts_d, **parts_m}
     else:
         loss, parts = L.semi_supervised_loss(batch.images, batch.intrinsics, [depth], depth_poses, [motion],
                                              poses_gt, config.loss)
-    parts["cache_used"] = float(used_cache)
-    parts["gt_poses"] = float(use_gt_poses)
+    loss = loss + _regularization(model, config, parts)
+    parts.update(parts_in)
+    parts["pose_grad"] = float(pose_grad)
     sigma = None if depth.sigma is None else depth.sigma.detach() / s
     return StepResult(loss=loss, parts=parts, depth=depth.depth.detach() / s, sigma=sigma)
 

@@ -27,8 +27,9 @@ from ..data.registry import DataRequest, build_dataset
 from ..utils.atomic import atomic_write_text
 from . import distributed as D
 from .augment import augment_clip
-from .cache import PredictionCache, clip_key
+from .cache import PredictionCache, store_predictions
 from .config import StageConfig, TrainConfig
+from .optim import TFRMSprop
 from .state import latest_state, load_training_state, save_training_state
 from .steps import joint_step, motion_step
 from .validate import validate
@@ -189,16 +190,21 @@ class Trainer:
     # ----------------------------------------------------------------------------------------------
     def _optimizers(self, stage: StageConfig) -> dict[str, torch.optim.Optimizer]:
         make = {
+            "rmsprop-tf": lambda params, lr: TFRMSprop(params, lr=lr),
             "rmsprop": lambda params, lr: torch.optim.RMSprop(params, lr=lr),
             "adam": lambda params, lr: torch.optim.Adam(params, lr=lr),
         }[self.config.optimizer]
-        opts = {"motion": make(self.model.motion.parameters(), stage.lr_motion)}
+        motion_params = list(self.model.motion.parameters())
+        if stage.motion_bn_frozen:  # DeepV2D: the motion batch norm is not trained after stage 1
+            frozen = {id(p) for p in motion_norm_parameters(self.model.motion)}
+            motion_params = [p for p in motion_params if id(p) not in frozen]
+        opts = {"motion": make(motion_params, stage.lr_motion)}
         if stage.kind == "joint":
             opts["depth"] = make(self.model.depth.parameters(), stage.lr_depth)
         return opts
 
     def _set_lr(self, opts, stage: StageConfig, step_in_stage: int) -> None:
-        factor = stage.lr_decay if step_in_stage >= stage.lr_decay_at * stage.steps else 1.0
+        factor = learning_rate_factor(stage, step_in_stage)
         for name, opt in opts.items():
             base = stage.lr_depth if name == "depth" else stage.lr_motion
             for group in opt.param_groups:
@@ -279,15 +285,15 @@ class Trainer:
         t_last, n_last = time.time(), 0
         for batch in loader:
             batch = batch.to(self.info.device)
+            set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)  # validation resets modes
             self._set_lr(opts, stage, step)
             gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, step, self.info.rank, 0, 2))
-            for opt in opts.values():
-                opt.zero_grad(set_to_none=True)
+            self.model.zero_grad(set_to_none=True)  # every parameter, also those no optimiser holds
             if stage.kind == "motion":
                 run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen)
             else:
                 run_step = partial(joint_step, batch=batch, stage=stage, config=self.config, gen=gen,
-                                   progress=step / max(stage.steps, 1), cache=self.cache)
+                                   step=step, cache=self.cache)
             result = self._forward(run_step)
             bad = not bool(torch.isfinite(result.loss))
             if not bad:
@@ -303,10 +309,8 @@ class Trainer:
                 torch.nn.utils.clip_grad_value_(self.model.parameters(), self.config.grad_clip)
                 for opt in opts.values():
                     opt.step()
-                if result.depth is not None:
-                    for b in range(result.depth.shape[0]):
-                        meta = batch.meta[b]
-                        self.cache.put(clip_key(meta), result.depth[b], global_step)
+                if result.depth is not None:  # stored un-augmented: a mirrored prediction is un-flipped
+                    store_predictions(self.cache, batch.meta, result.depth, global_step)
             step += 1
             global_step += 1
             n_last += batch.images.shape[0]
@@ -354,10 +358,11 @@ class Trainer:
             writer.add_image("depth", colorize(result.depth[0], "magma_r"), global_step, dataformats="HWC")
             if result.sigma is not None:
                 writer.add_image("sigma", colorize(result.sigma[0], "viridis"), global_step, dataformats="HWC")
-            gt = batch.depth[0]
-            err = (result.depth[0] - gt).abs() / gt.clamp_min(1e-3)
-            writer.add_image("abs_rel_error", colorize(err, "inferno", 0, 0.3, valid=gt > 0), global_step,
-                             dataformats="HWC")
+            gt = torch.nan_to_num(batch.depth[0], nan=0.0)
+            if bool((gt > 0).any()):  # a semi-supervised data set may have no depth at all
+                err = (result.depth[0] - gt).abs() / gt.clamp_min(1e-3)
+                writer.add_image("abs_rel_error", colorize(err, "inferno", 0, 0.3, valid=gt > 0), global_step,
+                                 dataformats="HWC")
 
     def _validate(self, global_step: int, stage: StageConfig) -> None:
         if not self.info.is_main or stage.kind == "motion" or self.config.val_clips <= 0:
@@ -368,6 +373,10 @@ class Trainer:
             warnings.warn(f"validation skipped: {exc}", stacklevel=1)
             return
         metrics = validate(self.model, val)
+        if not metrics:
+            warnings.warn(f"validation skipped: the {stage.data} validation clips have no depth ground truth",
+                          stacklevel=1)
+            return
         self.history.append({"global_step": global_step, "stage": stage.name, **metrics})
         writer = self._writer()
         for k, v in metrics.items():
@@ -406,6 +415,40 @@ class Trainer:
         }
         self.model.save(self.paths.model, record=record)
         return self.paths.model
+
+
+def learning_rate_factor(stage: StageConfig, step_in_stage: int) -> float:
+    """The stage's step schedule: ``lr_decay^(t // lr_decay_every)``, or ``lr_decay`` after ``lr_decay_at``.
+
+    Example:
+        >>> from deepv2cd.train.config import StageConfig
+        >>> [learning_rate_factor(StageConfig(lr_decay=0.5, lr_decay_every=5000), t) for t in (0, 4999, 5000, 10000)]
+        [1.0, 1.0, 0.5, 0.25]
+        >>> [learning_rate_factor(StageConfig(steps=100), t) for t in (79, 80)]
+        [1.0, 0.2]
+    """
+    if stage.lr_decay_every > 0:
+        return stage.lr_decay ** (step_in_stage // stage.lr_decay_every)
+    return stage.lr_decay if step_in_stage >= stage.lr_decay_at * stage.steps else 1.0
+
+
+def _norms(module: torch.nn.Module):
+    from ..models.layers import ShiftBatchNorm
+
+    return [m for m in module.modules() if isinstance(m, (torch.nn.modules.batchnorm._BatchNorm, ShiftBatchNorm))]
+
+
+def motion_norm_parameters(motion: torch.nn.Module) -> list[torch.nn.Parameter]:
+    """The batch-norm parameters of the motion network (its encoder's shifts or scales and shifts)."""
+    return [p for m in _norms(motion) for p in m.parameters(recurse=False)]
+
+
+def set_motion_norm_mode(motion: torch.nn.Module, frozen: bool) -> None:
+    """Frozen: the motion network's batch norms use their running statistics (eval mode) while the
+    rest of the model trains (DeepV2D's ``bn_is_training=False`` after stage 1); else they follow
+    the module's mode."""
+    for m in _norms(motion):
+        m.train(motion.training and not frozen)
 
 
 class EntryPoints(torch.nn.Module):

@@ -11,7 +11,8 @@ from ..data.clip import collate
 def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
     """Median-scaled depth metrics and the AUSE (abs rel) of sigma and entropy on ``dataset``.
 
-    The ground truth is the dense map when clips carry one (``depth_dense``), else ``depth``.
+    The ground truth is the dense map when clips carry one (``depth_dense``), else ``depth``; a
+    data set without any depth ground truth gives an empty dict.
 
     The protocol is the SynthDrive one of :mod:`deepv2cd.eval` (per-image median scaling, depth
     capped to the model's range); it is the same code that ``deepv2cd eval`` runs.
@@ -33,7 +34,9 @@ def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
         gts.append(batch.depth if batch.depth_dense is None else batch.depth_dense)
     model.train(was_training)
     pred = torch.cat(preds)
-    gt = torch.cat(gts)
+    gt = torch.nan_to_num(torch.cat(gts), nan=0.0)
+    if not bool((gt > 0).any()):
+        return {}  # no depth ground truth to validate against
     cfg = model.config
     metrics = depth_metrics(pred, gt, scaling="median", min_depth=cfg.min_depth, max_depth=cfg.max_depth)
     out = {k: float(v) for k, v in metrics.items()}

@@ -19,6 +19,8 @@ Example:
 
 from __future__ import annotations
 
+import inspect
+
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -132,7 +134,8 @@ def _batches(windows: Sequence[Window], batch_size: int) -> Iterator[list[Window
 
 
 def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Window], iterations: int | None = None,
-                mode: str = "keyframe", batch_size: int = 1, progress: bool = False) -> Iterator[KeyframeResult]:
+                mode: str = "keyframe", batch_size: int = 1, progress: bool = False,
+                precision: str = "auto") -> Iterator[KeyframeResult]:
     """Run ``model.predict`` on every window, yielding results as they come (long videos stream).
 
     Args:
@@ -145,6 +148,7 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         mode: ``"keyframe"`` or ``"global"`` pose optimisation.
         batch_size: windows per model call.
         progress: show a progress bar on stderr.
+        precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` (see :meth:`~deepv2cd.DeepV2cD.predict`).
     """
     from tqdm.auto import tqdm
 
@@ -154,13 +158,15 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         raise ValueError(f"batch_size: expected a positive integer, got {batch_size}")
     load = frames.images if hasattr(frames, "images") else (lambda idx: frames[list(idx)])
     K = torch.as_tensor(intrinsics, dtype=torch.float32).reshape(4)
+    # models of other kinds (wrappers, baselines) may not take a precision
+    extra = {"precision": precision} if "precision" in inspect.signature(model.predict).parameters else {}
     bar = tqdm(total=len(windows), desc="predict", unit="keyframe", disable=not progress, leave=False)
     try:
         for batch in _batches(windows, batch_size):
             images = torch.stack([load(w.indices) for w in batch])
             with torch.no_grad():
                 pred = model.predict(images, K.expand(len(batch), 4), iterations=iterations,
-                                     keyframe=batch[0].position, mode=mode)
+                                     keyframe=batch[0].position, mode=mode, **extra)
             for b, w in enumerate(batch):
                 yield KeyframeResult(
                     window=w, image=images[b, w.position], depth=_field(pred, "depth", b),
@@ -283,14 +289,15 @@ def camera_motion(poses: torch.Tensor, keyframe: int) -> list[dict[str, float]]:
 def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: Sequence[Window],
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,
-                     progress: bool = False, keep_results: bool = False) -> dict:
+                     progress: bool = False, keep_results: bool = False, precision: str = "auto") -> dict:
     """Run every window and write all outputs (see :mod:`deepv2cd.io.outputs`) into ``out_dir``.
 
     Keyframes are written as they are predicted, so a long video never holds more than one batch of
     results in memory (unless ``keep_results``).
 
     Args:
-        model, frames, intrinsics, windows, iterations, mode, batch_size, progress: as for :func:`run_windows`.
+        model, frames, intrinsics, windows, iterations, mode, batch_size, progress, precision: as for
+            :func:`run_windows`.
         out_dir: an existing folder (the command line builds it under a temporary name).
         names: every frame's name; timestamps: every frame's time in seconds.
         keep: percentage of the most certain pixels kept in the point clouds.
@@ -305,7 +312,7 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
 
     entries, window_poses, kept = [], [], []
     for result in run_windows(model, frames, intrinsics, windows, iterations=iterations, mode=mode,
-                              batch_size=batch_size, progress=progress):
+                              batch_size=batch_size, progress=progress, precision=precision):
         entries.append(write_keyframe(out_dir, result, intrinsics, names, timestamps, keep=keep,
                                       binary_ply=binary_ply))
         window_poses.append((result.window, result.poses))

@@ -62,7 +62,7 @@ def test_forward_returns_every_intermediate_output(model, frames):
     assert torch.allclose(m.targets[0], m.coords[0] + m.flows[0])
     assert m.initialised and not out.motion[1].initialised
     # internal unit: the forward's depth is the prediction's depth times depth_scale
-    pred = model.predict(images, K, iterations=2)
+    pred = model.predict(images, K, iterations=2, precision="fp32")
     assert torch.allclose(pred.depth, out.final_depth / cfg.depth_scale, atol=1e-4)
     assert torch.allclose(pred.poses, out.poses_in_metres(out.final_poses), atol=1e-5)
     assert torch.allclose(pred.sigma, out.sigmas[-1] / cfg.depth_scale, atol=1e-4)

@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--iterations", type=int, default=None, help="coupled iterations (default: the model's)")
     p.add_argument("--keep", type=float, default=100.0, help="keep the X%% most certain pixels in the point cloud")
     p.add_argument("--device", default="auto", help="cpu, cuda, ... (default: cuda when available)")
+    p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
     p.add_argument("--overwrite", action="store_true", help="replace --out even when it is not a demo folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -85,6 +87,7 @@ def _demo_folder(out: Path, overwrite: bool) -> bool:
 def run(args) -> int:
     from ..io.ground_truth import compare_with_ground_truth
     from ..io.page import write_index
+    from ..models.precision import resolve_precision
     from ..predict import Window, predict_sequence
     from ..utils.atomic import atomic_directory, atomic_write_text
 
@@ -116,12 +119,13 @@ def run(args) -> int:
     print(f"demo: SynthDrive clip (seed {args.seed}, {n} frames, {cfg.height} x {cfg.width}) on {device}",
           file=sys.stderr)
 
+    precision = resolve_precision(args.precision, device)
     with atomic_directory(out, overwrite=replace) as tmp:
         (tmp / MARKER).write_text("deepv2cd demo output; 'deepv2cd demo' may replace this folder\n")
         result = predict_sequence(model, clip.images[in_time], clip.intrinsics, tmp,
                                   [Window(tuple(range(n)), keyframe)], names, [float(t) for t in range(n)],
                                   iterations=args.iterations, keep=args.keep, progress=not args.no_progress,
-                                  keep_results=True)
+                                  keep_results=True, precision=precision)
         prediction = result.pop("results")[0]
         # back to the clip's order (keyframe first) for the comparison with its ground-truth poses
         prediction = dataclasses.replace(prediction, poses=prediction.poses[order])
@@ -139,7 +143,7 @@ def run(args) -> int:
             "model": model_summary(model, weights, trained),
             "options": {"frames": n, "stride": "one clip", "keyframe": keyframe,
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": "keyframe",
-                        "keep": args.keep},
+                        "keep": args.keep, "precision": precision},
             "metrics": metrics,
             "seconds": round(seconds, 2),
             **result,

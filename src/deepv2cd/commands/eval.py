@@ -51,6 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="clamp, then scale (DeepV2D's script) instead of scale, then clamp (Monodepth2)")
     p.add_argument("--samples", type=int, default=4, help="clips shown in the report (default: 4)")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ... (default: cpu)")
+    p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
     p.add_argument("--no-report", action="store_true", help="write metrics.json only")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -151,7 +153,7 @@ def run(args) -> int:
     results = evaluate(model, dataset, protocol, out, limit=args.limit, iterations=args.iterations, device=device,
                        report=not args.no_report, samples=args.samples, progress=not args.no_progress,
                        model_info=model_description(model, str(stem)), run_info=run_info,
-                       overwrite=args.overwrite)
+                       overwrite=args.overwrite, precision=args.precision)
     print(main_table(results))
     print(f"\nwrote {Path(out) / 'metrics.json'}" + ("" if args.no_report else f" and {Path(out) / 'report.html'}"),
           file=sys.stderr)

@@ -61,6 +61,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
     p.add_argument("--batch-size", type=int, default=1, help="windows per model call (default: 1)")
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (default: cuda when available)")
+    p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -146,6 +148,7 @@ def model_summary(model, checkpoint: str, trained: bool) -> dict:
 
 def run(args) -> int:
     from ..io.page import write_index
+    from ..models.precision import resolve_precision
     from ..predict import plan_windows, predict_sequence
     from ..utils.atomic import atomic_directory, atomic_write_text
 
@@ -181,11 +184,12 @@ def run(args) -> int:
     print(f"predict: {folder}", file=sys.stderr)
     print(f"predict: {len(windows)} keyframe(s), windows of {len(windows[0].indices)} frames, on {device}",
           file=sys.stderr)
+    precision = resolve_precision(args.precision, device)
     with atomic_directory(args.out, overwrite=args.overwrite) as tmp:
         result = predict_sequence(model, folder, folder.intrinsics, tmp, windows, folder.names, timestamps,
                                   iterations=args.iterations, mode=mode, keep=args.keep,
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
-                                  progress=not args.no_progress)
+                                  progress=not args.no_progress, precision=precision)
         summary = {
             "title": f"deepv2cd predict: {Path(args.input).name}",
             "warnings": notes,
@@ -198,7 +202,7 @@ def run(args) -> int:
             "options": {"frames": frames, "keyframe": keyframe,
                         "stride": "one clip" if len(windows) == 1 else (args.stride or max(1, frames // 2)),
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": mode,
-                        "keep": args.keep},
+                        "keep": args.keep, "precision": precision},
             **result,
         }
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=1))

@@ -329,7 +329,7 @@ def _check_out_dir(out_dir, overwrite: bool) -> None:
 def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLike | None = None,
              limit: int | None = None, iterations: int | None = None, device: str | torch.device = "cpu",
              report: bool = True, samples: int = 4, progress: bool = True, model_info: dict | None = None,
-             run_info: dict | None = None, overwrite: bool = False) -> dict:
+             run_info: dict | None = None, overwrite: bool = False, precision: str = "auto") -> dict:
     """Evaluate ``model`` on ``dataset`` with ``protocol`` and write ``metrics.json`` (and a report).
 
     Args:
@@ -349,6 +349,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         model_info: overrides the model description written to ``metrics.json`` ("model").
         run_info: extra settings written into ``metrics.json``'s "protocol" (data set root, split, ...).
         overwrite: replace an existing, non-empty ``out_dir``.
+        precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` for models whose ``predict`` takes it
+            (:meth:`~deepv2cd.DeepV2cD.predict`); the precision used is written to ``metrics.json``.
 
     Returns:
         The ``metrics.json`` content: ``{"protocol", "depth", "regions", "sparsification",
@@ -383,6 +385,14 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     if hasattr(model, "eval"):
         model.eval()
 
+    import inspect
+
+    takes_precision = "precision" in inspect.signature(model.predict).parameters
+    if takes_precision:
+        from ..models.precision import resolve_precision
+
+        device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
+        precision = resolve_precision(precision, device_type)
     acc = _Accumulator(protocol)
     shown: list[Sample] = []
     frames, size = None, None
@@ -390,6 +400,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
         kwargs = {} if iterations is None else {"iterations": iterations}
+        if takes_precision:
+            kwargs["precision"] = precision
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
         sample = acc.add(pred, clip)
@@ -404,6 +416,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     proto = protocol.to_dict()
     proto.update({
         "iterations": iterations,
+        "precision": precision if takes_precision else None,
         "frames": frames,
         "size": list(size) if size else None,
         "limit": limit,

@@ -29,8 +29,14 @@ def sample(image: torch.Tensor, coords: torch.Tensor, return_valid: bool = False
     u, v = coords[..., 0], coords[..., 1]
     gx = 2 * u / max(W - 1, 1) - 1
     gy = 2 * v / max(H - 1, 1) - 1
-    grid = torch.stack([gx, gy], dim=-1).to(image.dtype)
-    out = F.grid_sample(image, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    grid = torch.stack([gx, gy], dim=-1)
+    if image.dtype in (torch.bfloat16, torch.float16):
+        # grid_sample needs one dtype; a bf16 grid would put the samples up to a pixel off, so
+        # reduced-precision features are sampled in fp32 and the result cast back
+        out = F.grid_sample(image.float(), grid.float(), mode="bilinear", padding_mode="zeros", align_corners=True)
+        out = out.to(image.dtype)
+    else:
+        out = F.grid_sample(image, grid.to(image.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
     if return_valid:
         # a thousandth of a pixel of slack absorbs float32 round-off at the border pixels
         tol = 1e-3

@@ -42,12 +42,15 @@ def pairwise_cost_volume(features: torch.Tensor, poses: torch.Tensor, intrinsics
     check_shape("depths", depths, ["D"])
     D, E = depths.shape[0], N - 1
 
-    T = relative_pose(poses[:, :1], poses[:, 1:])  # [B, E, 4, 4] keyframe -> j
+    # the geometry in fp32 (or fp64) even when the features are bf16: 8 bits of mantissa would put
+    # the sample points a pixel or more off
+    geo = torch.float32 if features.dtype in (torch.bfloat16, torch.float16) else features.dtype
+    T = relative_pose(poses[:, :1], poses[:, 1:]).to(geo)  # [B, E, 4, 4] keyframe -> j
     # one constant depth map per (batch, pair, hypothesis): Psi for every plane in one call
-    planes = depths.to(features.dtype).view(1, 1, D, 1, 1).expand(B, E, D, h, w).reshape(B * E * D, h, w)
+    planes = depths.to(geo).view(1, 1, D, 1, 1).expand(B, E, D, h, w).reshape(B * E * D, h, w)
     T_all = T[:, :, None].expand(B, E, D, 4, 4).reshape(B * E * D, 4, 4)
-    K_all = intrinsics[:, None].expand(B, E * D, 4).reshape(B * E * D, 4)
-    coords, in_front = reproject(planes, T_all.to(features.dtype), K_all.to(features.dtype), return_valid=True)
+    K_all = intrinsics.to(geo)[:, None].expand(B, E * D, 4).reshape(B * E * D, 4)
+    coords, in_front = reproject(planes, T_all, K_all, return_valid=True)
 
     # sample all D planes of pair (b, j) at once: a [D*h, w] grid on frame j's [h, w] features
     coords = coords.view(B * E, D * h, w, 2)

@@ -26,6 +26,7 @@ from .depth import DepthNetwork
 from .inputs import as_clip_images, as_intrinsics
 from .motion import FlowOverride, MotionNetwork
 from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
+from .precision import autocast, resolve_precision
 
 
 class DeepV2cD(nn.Module):
@@ -89,6 +90,7 @@ class DeepV2cD(nn.Module):
         poses_init: torch.Tensor | None = None,
         depth_poses: torch.Tensor | None = None,
         pose_perturbation: torch.Tensor | None = None,
+        precision: str = "fp32",
     ) -> ModelOutput:
         """Coupled motion/depth inference returning every intermediate output (for training).
 
@@ -106,6 +108,8 @@ class DeepV2cD(nn.Module):
                 of the motion network's (ground-truth poses early in training).
             pose_perturbation: ``[B, N, 6]`` tangent noise ``g <- exp(delta) g`` on the first
                 initial poses, translation part in the internal unit (DeepV2D's training delta).
+            precision: ``"fp32"``, ``"bf16"`` (autocast; the geometry, the Gauss-Newton solve,
+                softmax, soft-argmax, entropy and sigma stay in fp32/fp64) or ``"auto"``.
 
         Returns:
             :class:`ModelOutput` (internal unit): ``.motion[k]`` holds the 1 + 3 pose sets,
@@ -116,6 +120,13 @@ class DeepV2cD(nn.Module):
         self._check_clip(images, intrinsics)
         if iterations < 1:
             raise ValueError(f"iterations: expected >= 1, got {iterations}")
+        precision = resolve_precision(precision, images.device)
+        with autocast(precision, images.device):
+            return self._coupled(images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
+                                 pose_perturbation)
+
+    def _coupled(self, images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
+                 pose_perturbation) -> ModelOutput:
         B, N, _, H, W = images.shape
         global_mode = mode == "global"
         if depth_init is None:
@@ -134,26 +145,30 @@ class DeepV2cD(nn.Module):
             check_shape("depth_poses", depth_poses, [B, N, 4, 4])
             fixed_poses = self._poses_in(depth_poses.to(images.dtype))
 
+        # the image features of both networks do not depend on the iteration: once per clip
+        motion_feats = self.motion.encode(images)
+        depth_feats = self.depth.encode(images)
         out = ModelOutput(motion=[], depth=[], depth_scale=self.config.depth_scale)
         for it in range(iterations):
             m = self.motion(images, depth.detach(), intrinsics, poses, mode=mode,
-                            perturbation=pose_perturbation if it == 0 else None)
+                            perturbation=pose_perturbation if it == 0 else None, features=motion_feats)
             poses = m.final_poses
             d_poses = poses if fixed_poses is None else fixed_poses
-            d = self.depth(images, d_poses, intrinsics)
+            d = self.depth(images, d_poses, intrinsics, features=depth_feats)
             out.motion.append(m)
             out.depth.append(d)
             if it + 1 < iterations:  # the next motion call's depth (every frame's in global mode)
-                depth = self._all_frame_depths(images, d_poses, intrinsics, d) if global_mode else d.depth
+                depth = (self._all_frame_depths(images, d_poses, intrinsics, d, depth_feats) if global_mode
+                         else d.depth)
         return out
 
-    def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput) -> torch.Tensor:
+    def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput, features) -> torch.Tensor:
         """``[B, N, H, W]``: the keyframe's depth and, for global mode, every other frame's."""
         N = images.shape[1]
         depths = [key.depth]
         for i in range(1, N):
             order = [i] + [k for k in range(N) if k != i]
-            depths.append(self.depth(images[:, order], poses[:, order], intrinsics).depth)
+            depths.append(self.depth(images[:, order], poses[:, order], intrinsics, features=features[:, order]).depth)
         return torch.stack(depths, dim=1)
 
     def motion_only(
@@ -165,6 +180,7 @@ class DeepV2cD(nn.Module):
         mode: str = "keyframe",
         pose_perturbation: torch.Tensor | None = None,
         flow_override: FlowOverride | None = None,
+        precision: str = "fp32",
     ) -> ModelOutput:
         """One motion-network call given a depth (stage-1 training).
 
@@ -175,6 +191,7 @@ class DeepV2cD(nn.Module):
             intrinsics: ``[B, 4]``.
             mode, pose_perturbation: as in :meth:`forward`.
             flow_override: replaces the residual-flow network (diagnostics, oracle tests).
+            precision: as in :meth:`forward`.
 
         Returns:
             :class:`ModelOutput` with one :class:`MotionOutput` and no depth outputs.
@@ -183,19 +200,22 @@ class DeepV2cD(nn.Module):
         B, N, _, H, W = images.shape
         check_shape("depth", depth, [B, H, W] if depth.dim() == 3 else [B, N, H, W])
         poses = None if poses_init is None else self._poses_in(poses_init.to(images.dtype))
-        m = self.motion(images, self._depth_in(depth.to(images.dtype)), intrinsics, poses, mode=mode,
-                        perturbation=pose_perturbation, flow_override=flow_override)
+        with autocast(resolve_precision(precision, images.device), images.device):
+            m = self.motion(images, self._depth_in(depth.to(images.dtype)), intrinsics, poses, mode=mode,
+                            perturbation=pose_perturbation, flow_override=flow_override)
         return ModelOutput(motion=[m], depth=[], depth_scale=self.config.depth_scale)
 
-    def depth_only(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor) -> ModelOutput:
-        """One depth-network call given poses (metres), e.g. ground truth.
+    def depth_only(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
+                   precision: str = "fp32") -> ModelOutput:
+        """One depth-network call given poses (metres), e.g. ground truth; ``precision`` as in :meth:`forward`.
 
         Returns:
             :class:`ModelOutput` with one :class:`DepthOutput` and no motion outputs.
         """
         self._check_clip(images, intrinsics)
         check_shape("poses", poses, [images.shape[0], images.shape[1], 4, 4])
-        d = self.depth(images, self._poses_in(poses.to(images.dtype)), intrinsics)
+        with autocast(resolve_precision(precision, images.device), images.device):
+            d = self.depth(images, self._poses_in(poses.to(images.dtype)), intrinsics)
         return ModelOutput(motion=[], depth=[d], depth_scale=self.config.depth_scale)
 
     # --- inference --------------------------------------------------------------------------------
@@ -207,6 +227,7 @@ class DeepV2cD(nn.Module):
         keyframe: int = 0,
         mode: str = "keyframe",
         resize: bool = True,
+        precision: str = "auto",
     ) -> Prediction:
         """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
 
@@ -224,6 +245,9 @@ class DeepV2cD(nn.Module):
             keyframe: index of the keyframe among the N frames.
             mode: ``"keyframe"`` or ``"global"`` (all-pairs pose graph, slower).
             resize: resize to the config's size (True) or run at the input size.
+            precision: ``"auto"`` (bf16 where the hardware runs it natively: CPUs with AMX or
+                AVX512-BF16, CUDA GPUs of compute capability >= 8.0; fp32 elsewhere), ``"fp32"``
+                or ``"bf16"``. The choice is ``Prediction.precision``.
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres), ``confidence``, ``entropy``
@@ -243,6 +267,7 @@ class DeepV2cD(nn.Module):
 
         order = [keyframe] + [i for i in range(N) if i != keyframe]
         device = next(self.parameters()).device
+        precision = resolve_precision(precision, device)
         clip, K = clip[:, order].to(device), K.to(device)
         size, net_size = (H, W), (self.config.height, self.config.width)
         resized = resize and size != net_size
@@ -255,7 +280,7 @@ class DeepV2cD(nn.Module):
         self.eval()
         try:
             with torch.inference_mode():
-                out = self.forward(clip, K, iterations=iterations, mode=mode)
+                out = self.forward(clip, K, iterations=iterations, mode=mode, precision=precision)
         finally:
             self.train(was_training)
 
@@ -278,6 +303,7 @@ class DeepV2cD(nn.Module):
             entropy=back(d.entropy),
             poses=poses,
             keyframe=keyframe,
+            precision=precision,
         )
 
     # --- checkpoints ------------------------------------------------------------------------------

@@ -25,6 +25,19 @@ from .layers import Conv3d, Hourglass, PreActConv, Stem
 from .outputs import DepthOutput
 
 
+def _volume_layout(volume: torch.Tensor) -> torch.Tensor:
+    """The 3D network's input in the layout its convolutions run fastest in.
+
+    Under bf16 autocast: bf16, channels-last (oneDNN's native 3D layout; 2-3x faster than the
+    default layout and no reorder per convolution). In fp32: unchanged (the CPU's 2D path for
+    small volumes needs the default layout).
+    """
+    if torch.is_autocast_enabled(volume.device.type) and volume.is_floating_point():
+        dtype = torch.get_autocast_dtype(volume.device.type)
+        return volume.to(dtype=dtype, memory_format=torch.channels_last_3d)
+    return volume
+
+
 class DepthEncoder(nn.Module):
     """Images ``[B, 3, H, W]`` in [-1, 1] -> features ``[B, L, H/4, W/4]``.
 
@@ -84,13 +97,24 @@ class DepthNetwork(nn.Module):
         values = depth_hypotheses(cfg.min_depth, cfg.max_depth, cfg.depth_bins) * cfg.depth_scale
         self.register_buffer("depth_values", values, persistent=False)
 
-    def forward(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor) -> DepthOutput:
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """Features ``[B, N, L, H/4, W/4]`` of every frame of ``images [B, N, 3, H, W]`` (0-255).
+
+        They do not depend on the poses: coupled inference computes them once per clip.
+        """
+        B, N, _, H, W = images.shape
+        feats = self.encoder(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0)
+        return feats.view(B, N, *feats.shape[1:])
+
+    def forward(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
+                features: torch.Tensor | None = None) -> DepthOutput:
         """Run the depth network.
 
         Args:
             images: ``[B, N, 3, H, W]`` float in [0, 255], keyframe first, N >= 2.
             poses: ``[B, N, 4, 4]`` world-to-camera poses, translation in the internal unit.
             intrinsics: ``[B, 4]`` at the images' resolution.
+            features: ``[B, N, L, H/4, W/4]`` from :meth:`encode` (computed here when None).
 
         Returns:
             :class:`DepthOutput` (internal unit).
@@ -103,15 +127,14 @@ class DepthNetwork(nn.Module):
         check_intrinsics("intrinsics", intrinsics)
         check_shape("intrinsics", intrinsics, [B, 4])
 
-        x = 2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0
-        feats = self.encoder(x)
-        h, w = feats.shape[-2:]
-        feats = feats.view(B, N, -1, h, w)
+        feats = self.encode(images) if features is None else features
+        check_shape("features", feats, [B, N, self.cfg.feature_dim, H // 4, W // 4])
 
-        K4 = scale_intrinsics(intrinsics.to(feats.dtype), 0.25)
+        geo = torch.float32 if feats.dtype in (torch.bfloat16, torch.float16) else feats.dtype
+        K4 = scale_intrinsics(intrinsics.to(geo), 0.25)  # geometry in fp32 (at least) whatever the features' dtype
         volume = pairwise_cost_volume(feats, poses, K4, self.depth_values)  # [B, N-1, 2L, D, h, w]
         if self.cfg.volume_mode == "avg":
-            v = self.pair_embed(volume.flatten(0, 1))
+            v = self.pair_embed(_volume_layout(volume.flatten(0, 1)))
             v = v + self.pair_conv2(self.pair_conv1(v))
             v = v.view(B, N - 1, *v.shape[1:]).mean(1)  # view pooling: any N, order-free
         else:
@@ -121,7 +144,7 @@ class DepthNetwork(nn.Module):
             L = feats.shape[2]
             # [F_key, Phi(F_1), ..., Phi(F_N-1)]: N L channels, frame-major (DeepV2D's backproject_cat)
             views = torch.cat([volume[:, 0, :L], volume[:, :, L:].flatten(1, 2)], dim=1)
-            v = self.views_embed(views)
+            v = self.views_embed(_volume_layout(views))
             v = v + self.pair_conv2(self.pair_conv1(v))
 
         logits, depths = [], []

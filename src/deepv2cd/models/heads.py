@@ -43,7 +43,9 @@ def soft_argmax(logits: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
         >>> soft_argmax(one_hot, torch.tensor([1.0, 2.0, 3.0]))
         tensor([[[2.]]])
     """
-    prob = F.softmax(logits, dim=1)
+    # fp32 whatever the network's precision: bf16 keeps 8 bits of mantissa, too few for an
+    # expectation over 32 hypotheses that spans 1-80 m
+    prob = F.softmax(logits.float(), dim=1)
     return (prob * values.to(prob.dtype).view(1, -1, 1, 1)).sum(1)
 
 
@@ -62,7 +64,7 @@ def entropy(logits: torch.Tensor) -> torch.Tensor:
         >>> torch.allclose(entropy(torch.zeros(1, 8, 1, 1)), torch.tensor(math.log(8)))
         True
     """
-    log_p = F.log_softmax(logits, dim=1)
+    log_p = F.log_softmax(logits.float(), dim=1)  # fp32: P log P of small probabilities
     return (-(log_p.exp() * log_p).sum(1)).clamp(0.0, math.log(logits.shape[1]))
 
 
@@ -92,7 +94,7 @@ class DepthHead(nn.Module):
     def forward(self, volume: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         x = F.relu(self.norm(volume))
         x = F.relu(self.conv2(F.relu(self.conv1(x))))
-        logits = self.logit(x)[:, 0]  # [B, D, h, w]
+        logits = self.logit(x)[:, 0].float()  # [B, D, h, w]; fp32 from here (softmax over D follows)
         return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
 
 
@@ -123,5 +125,5 @@ class UncertaintyHead(nn.Module):
             x = conv(x)
             if i < len(self.convs) - 1:
                 x = F.relu(x)
-        f = torch.sigmoid(x[:, 0].mean(1))  # collapse the D hypotheses: [B, h, w]
+        f = torch.sigmoid(x[:, 0].float().mean(1))  # collapse the D hypotheses: [B, h, w]; sigma in fp32
         return F.interpolate(f[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]

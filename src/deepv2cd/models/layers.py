@@ -56,9 +56,10 @@ def norm_layer(kind: str, channels: int, dims: int, momentum: float = 0.1) -> nn
     raise ValueError(f"norm: expected 'batch', 'batch-shift', 'group' or 'none', got {kind!r}")
 
 
-# PyTorch's CPU backend runs a 3D convolution through oneDNN only when the batch is > 1 or
+# PyTorch's CPU backend runs an fp32 3D convolution through oneDNN only when the batch is > 1 or
 # B * C * D * H exceeds this; below it falls back to an im2col kernel that is 3-5x slower than the
 # same convolution written as 2D convolutions over the D slices (measured on the cpu preset).
+# bf16 and channels-last volumes always take oneDNN, which is then 3-7x faster than this path.
 _ONEDNN_3D_MIN = 20480
 
 
@@ -100,6 +101,7 @@ class Conv3d(nn.Conv3d):
         k = self.kernel_size[0]
         if (
             x.device.type == "cpu" and x.dim() == 5 and x.shape[0] == 1
+            and x.dtype == torch.float32 and not torch.is_autocast_enabled("cpu")
             and x.shape[0] * x.shape[1] * x.shape[2] * x.shape[3] <= _ONEDNN_3D_MIN
             and self.kernel_size == (k, k, k) and k % 2 == 1 and self.stride == (1, 1, 1)
             and self.padding == (k // 2,) * 3 and self.dilation == (1, 1, 1) and self.groups == 1
@@ -172,7 +174,8 @@ def upsample_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     The pooled map has ``ceil(n / 2)`` cells, so its 2x upsampling covers ``ref`` and the crop
     removes only the padding cell of odd sizes.
     """
-    up = F.interpolate(x, scale_factor=2, mode="nearest")
+    with torch.autocast(x.device.type, enabled=False):  # exact in any dtype: no fp32 round trip
+        up = F.interpolate(x, scale_factor=2, mode="nearest")
     slices = [slice(None), slice(None)] + [slice(0, n) for n in ref.shape[2:]]
     return up[tuple(slices)]
 
@@ -219,7 +222,10 @@ class Hourglass(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x + self.res2(self.res1(x))
         pool = F.max_pool2d if self.dims == 2 else F.max_pool3d
-        low = self.up(self.inner(self.down(pool(x, 2, ceil_mode=True))))
+        # autocast runs max_pool3d in fp32; a max is exact in bf16, so skip the two casts
+        with torch.autocast(x.device.type, enabled=False):
+            pooled = pool(x, 2, ceil_mode=True)
+        low = self.up(self.inner(self.down(pooled)))
         return upsample_like(low, x) + x
 
 

@@ -28,6 +28,7 @@ from .flow_net import ResidualFlowNet
 from .layers import Stem
 from .outputs import MotionOutput
 from .pose_init import PoseRegressor
+from .precision import full_precision
 
 # Depth below this (internal unit) is raised to it before reprojection: holes in a filled ground
 # truth or zeros at the border must not put points on the camera plane.
@@ -84,6 +85,15 @@ class MotionNetwork(nn.Module):
         self.encoder = MotionEncoder(cfg)
         self.flownet = ResidualFlowNet(cfg, 2 * cfg.motion_feature_dim)
 
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """Features ``[B, N, C, H/4, W/4]`` of every frame of ``images [B, N, 3, H, W]`` (0-255).
+
+        They do not depend on the depth or the poses: coupled inference computes them once per clip.
+        """
+        B, N, _, H, W = images.shape
+        feats = self.encoder(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0)
+        return feats.view(B, N, *feats.shape[1:])
+
     def forward(
         self,
         images: torch.Tensor,
@@ -93,6 +103,7 @@ class MotionNetwork(nn.Module):
         mode: str = "keyframe",
         perturbation: torch.Tensor | None = None,
         flow_override: FlowOverride | None = None,
+        features: torch.Tensor | None = None,
     ) -> MotionOutput:
         """Estimate the poses.
 
@@ -107,6 +118,7 @@ class MotionNetwork(nn.Module):
             perturbation: ``[B, N, 6]`` tangent noise applied to the initial poses,
                 ``g <- exp(delta) g`` (training augmentation; the keyframe entry is ignored).
             flow_override: replaces the residual-flow network (see ``FlowOverride``).
+            features: ``[B, N, C, H/4, W/4]`` from :meth:`encode` (computed here when None).
 
         Returns:
             :class:`MotionOutput`.
@@ -139,9 +151,9 @@ class MotionNetwork(nn.Module):
             keep_key[0] = 0.0  # the keyframe (the gauge of both modes) stays where it is
             poses = se3_exp(perturbation.to(x.dtype) * keep_key) @ poses
 
-        feats = self.encoder(x.reshape(B * N, 3, H, W))
+        feats = self.encode(images) if features is None else features
+        check_shape("features", feats, [B, N, self.cfg.motion_feature_dim, H // 4, W // 4])
         h, w = feats.shape[-2:]
-        feats = feats.view(B, N, -1, h, w)
         K4 = scale_intrinsics(intrinsics.to(x.dtype), 0.25)
         Z = downsample_depth(depth.to(x.dtype)).clamp_min(MIN_INPUT_DEPTH)
 
@@ -165,8 +177,9 @@ class MotionNetwork(nn.Module):
             valid = valid.view(B, E, h, w)
             if flow_override is None:
                 flow, logits = self.flownet(torch.cat([feats_i, warped], dim=1))
-                flow = flow.permute(0, 2, 3, 1).reshape(B, E, h, w, 2)
-                logits = logits.permute(0, 2, 3, 1).reshape(B, E, h, w, 2)
+                # fp32 from here: the targets are pixel positions (bf16 would round them to 1-2 px)
+                flow = flow.to(coords.dtype).permute(0, 2, 3, 1).reshape(B, E, h, w, 2)
+                logits = logits.to(coords.dtype).permute(0, 2, 3, 1).reshape(B, E, h, w, 2)
             else:
                 flow, logits = flow_override(update, coords, valid)
 
@@ -175,8 +188,9 @@ class MotionNetwork(nn.Module):
             t_gn, w_gn = target, weight
             if self.cfg.clip_gn_gradients:  # DeepV2D's guard on the inputs of the solve
                 t_gn, w_gn = clip_dangerous_gradients(target), clip_dangerous_gradients(weight)
-            poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
-                                lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
+            with full_precision(images.device.type):  # the normal equations and their solve in fp64
+                poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
+                                    lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
 
             T_new = relative_pose(poses[:, ii], poses[:, jj]).reshape(B * E, 4, 4)
             coords_new, valid_new = reproject(Z_edges.reshape(B * E, h, w), T_new, K_edges, return_valid=True)

@@ -149,6 +149,7 @@ class Prediction:
         poses: ``[B, N, 4, 4]`` world-to-camera poses in metres, for the frames in the caller's
             order; the keyframe's pose is the identity.
         keyframe: index of the keyframe in the caller's order.
+        precision: the precision the networks ran in, ``"fp32"`` or ``"bf16"``.
     """
 
     depth: torch.Tensor
@@ -157,6 +158,7 @@ class Prediction:
     entropy: torch.Tensor
     poses: torch.Tensor
     keyframe: int = 0
+    precision: str = "fp32"
 
 
 def scale_translation(poses: torch.Tensor, factor: float) -> torch.Tensor:

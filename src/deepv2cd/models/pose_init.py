@@ -75,7 +75,7 @@ class PoseRegressor(nn.Module):
             x = F.relu(conv(x))
         x = F.adaptive_avg_pool2d(x, self.grid)
         xi = self.out(F.relu(self.fc(x))).view(B, N - 1, 6)
-        return self.scale * xi
+        return self.scale * xi.to(images.dtype)  # poses in the input's precision (fp32), not bf16
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         B, N = images.shape[:2]

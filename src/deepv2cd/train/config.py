@@ -180,6 +180,9 @@ class TrainConfig:
             inside the square root, mean square initialised to 1; :class:`~deepv2cd.train.optim.TFRMSprop`),
             ``"rmsprop"`` (PyTorch's) or ``"adam"``.
         grad_clip: element-wise gradient clipping bound (DeepV2D: 1).
+        precision: ``"fp32"``, ``"bf16"`` (autocast on the matrix units; the geometry, the
+            Gauss-Newton solve, softmax, entropy, sigma and the losses stay in fp32/fp64) or
+            ``"auto"`` (bf16 where the hardware runs it natively). The choice is in the record.
         weight_regularization: add the L2 terms DeepV2D attaches to its layers (0.5 * 5e-4 * |W|^2
             on the residual-flow network's kernels, 0.5 * 5e-5 * |W|^2 on every other conv
             kernel). DeepV2D attaches them but never adds them to its loss, so its value is False.
@@ -203,6 +206,7 @@ class TrainConfig:
     seed: int = 0
     optimizer: str = "rmsprop-tf"
     grad_clip: float = 1.0
+    precision: str = "fp32"
     weight_regularization: bool = False
     checkpoint_every: int = 200
     val_every: int = 0
@@ -221,6 +225,10 @@ class TrainConfig:
             stage.validate(f"stages.{i}")
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer: expected one of {OPTIMIZERS}, got {self.optimizer!r}")
+        from ..models.precision import PRECISIONS
+
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.checkpoint_every < 1 or self.log_every < 1:

@@ -78,12 +78,16 @@ def _regularization(model, config: TrainConfig, parts: dict, modules=None) -> to
     return reg
 
 
-def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen: torch.Generator) -> StepResult:
-    """Stage 1: motion network alone on ground-truth depth with perturbed initial poses."""
+def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen: torch.Generator,
+                precision: str = "fp32") -> StepResult:
+    """Stage 1: motion network alone on ground-truth depth with perturbed initial poses.
+
+    ``precision`` (resolved: "fp32" or "bf16") is the networks'; the losses are always fp32.
+    """
     s = model.config.depth_scale
     depth_in = motion_input_depth(batch)
     out = model.motion_only(batch.images, depth_in, None, batch.intrinsics,
-                            pose_perturbation=pose_perturbation(batch, stage, gen)).motion[0]
+                            pose_perturbation=pose_perturbation(batch, stage, gen), precision=precision).motion[0]
     poses_gt = scale_translation(batch.poses, s)
     loss, parts = L.motion_supervised_loss([out], poses_gt, _downsample(depth_in * s), config.loss)
     loss = loss + _regularization(model, config, parts, [model.motion])
@@ -91,7 +95,7 @@ def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen
 
 
 def motion_network_depth(model, batch: Clip, stage: StageConfig, step: int, gen: torch.Generator,
-                         cache: PredictionCache | None) -> tuple[torch.Tensor, dict[str, float]]:
+                         cache: PredictionCache | None, precision: str = "fp32") -> tuple[torch.Tensor, dict[str, float]]:
     """The keyframe depth (metres, ``[B, H, W]``) the motion network gets in a joint stage.
 
     Cached depths are stored in the clip's original geometry and brought into the augmented
@@ -114,7 +118,8 @@ def motion_network_depth(model, batch: Clip, stage: StageConfig, step: int, gen:
         if missing:
             with torch.no_grad():
                 idx = torch.tensor(missing, device=device)
-                now = model.depth_only(batch.images[idx], batch.poses[idx], batch.intrinsics[idx]).depth[0]
+                now = model.depth_only(batch.images[idx], batch.poses[idx], batch.intrinsics[idx],
+                                       precision=precision).depth[0]
                 now = now.depth / model.config.depth_scale
             for k, b in enumerate(missing):
                 cached[b] = now[k]
@@ -137,17 +142,19 @@ def joint_step(
     gen: torch.Generator,
     step: int,
     cache: PredictionCache | None,
+    precision: str = "fp32",
 ) -> StepResult:
     """Stage 2: both networks on the combined loss.
 
     Args:
         step: the step within the stage (drives the two schedules).
         cache: the prediction cache (None = no cached depth).
+        precision: the networks' precision ("fp32" or "bf16"); the losses are always fp32.
     """
     s = model.config.depth_scale
-    depth_in, parts_in = motion_network_depth(model, batch, stage, step, gen, cache)
+    depth_in, parts_in = motion_network_depth(model, batch, stage, step, gen, cache, precision)
     motion = model.motion_only(batch.images, depth_in, None, batch.intrinsics,
-                               pose_perturbation=pose_perturbation(batch, stage, gen)).motion[0]
+                               pose_perturbation=pose_perturbation(batch, stage, gen), precision=precision).motion[0]
 
     poses_gt = scale_translation(batch.poses, s)
     pose_grad = step >= stage.pose_grad_after and not stage.depth_gt_poses
@@ -158,7 +165,8 @@ def joint_step(
     else:
         depth_poses = motion.final_poses.detach()  # DeepV2D's stop_gradient before GT_POSE_ITERS
     # depth_only takes metres; motion.final_poses is in the internal unit
-    depth = model.depth_only(batch.images, scale_translation(depth_poses, 1.0 / s), batch.intrinsics).depth[0]
+    depth = model.depth_only(batch.images, scale_translation(depth_poses, 1.0 / s), batch.intrinsics,
+                             precision=precision).depth[0]
 
     if stage.mode == "supervised":
         gt = supervision_depth(batch) * s

@@ -180,6 +180,9 @@ class Trainer:
                 raise ValueError(f"init: {config.init} has another model configuration than this run's model")
             self.model.load_state_dict(start.state_dict())
         self.model = self.model.to(self.info.device)
+        from ..models.precision import resolve_precision
+
+        self.precision = resolve_precision(config.precision, self.info.device)
         self.net = D.wrap(EntryPoints(self.model), self.info)
         self.cache = PredictionCache(self.paths.cache)
         self.writer = None
@@ -290,10 +293,11 @@ class Trainer:
             gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, step, self.info.rank, 0, 2))
             self.model.zero_grad(set_to_none=True)  # every parameter, also those no optimiser holds
             if stage.kind == "motion":
-                run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen)
+                run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen,
+                                   precision=self.precision)
             else:
                 run_step = partial(joint_step, batch=batch, stage=stage, config=self.config, gen=gen,
-                                   step=step, cache=self.cache)
+                                   step=step, cache=self.cache, precision=self.precision)
             result = self._forward(run_step)
             bad = not bool(torch.isfinite(result.loss))
             if not bad:
@@ -372,7 +376,7 @@ class Trainer:
         except ValueError as exc:  # a data set without a validation split
             warnings.warn(f"validation skipped: {exc}", stacklevel=1)
             return
-        metrics = validate(self.model, val)
+        metrics = validate(self.model, val, precision=self.precision)
         if not metrics:
             warnings.warn(f"validation skipped: the {stage.data} validation clips have no depth ground truth",
                           stacklevel=1)
@@ -412,6 +416,7 @@ class Trainer:
             "validation": self.history,
             "final_validation": self.history[-1] if self.history else None,
             "torch": torch.__version__,
+            "precision": self.precision,
         }
         self.model.save(self.paths.model, record=record)
         return self.paths.model

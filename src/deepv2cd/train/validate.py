@@ -8,7 +8,7 @@ from ..data.clip import collate
 
 
 @torch.no_grad()
-def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
+def validate(model, dataset, batch_size: int = 4, precision: str = "fp32") -> dict[str, float]:
     """Median-scaled depth metrics and the AUSE (abs rel) of sigma and entropy on ``dataset``.
 
     The ground truth is the dense map when clips carry one (``depth_dense``), else ``depth``; a
@@ -25,7 +25,7 @@ def validate(model, dataset, batch_size: int = 4) -> dict[str, float]:
     for start in range(0, len(dataset), batch_size):
         batch = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
         dev = next(model.parameters()).device
-        pred = model.predict(batch.images.to(dev), batch.intrinsics.to(dev))
+        pred = model.predict(batch.images.to(dev), batch.intrinsics.to(dev), precision=precision)
         preds.append(pred.depth.cpu())
         entropies.append(pred.entropy.cpu())
         sigmas.append(None if pred.sigma is None else pred.sigma.cpu())

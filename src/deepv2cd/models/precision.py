@@ -1,0 +1,76 @@
+"""Numeric precision of the networks: ``"auto"``, ``"fp32"`` or ``"bf16"``.
+
+bf16 runs the convolutions on the matrix units (AMX or AVX512-BF16 on x86 CPUs, tensor cores on
+CUDA GPUs of compute capability >= 8.0) through ``torch.autocast``; ``auto`` picks it where the
+hardware has it and fp32 elsewhere. The numerically sensitive parts stay in fp32 or fp64 whatever
+the choice, each with its reason beside the code: the Gauss-Newton normal equations and their
+solve (fp64), softmax, soft-argmax and entropy over the depth hypotheses, sigma, and every loss.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+
+import torch
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=None)
+def _cpu_flags() -> frozenset[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def has_fast_bf16(device: torch.device | str = "cpu") -> bool:
+    """Whether ``device`` runs bf16 convolutions natively (CPU: AMX-BF16 or AVX512-BF16; CUDA: >= sm80).
+
+    Example:
+        >>> isinstance(has_fast_bf16("cpu"), bool)
+        True
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.get_device_capability(device)[0] >= 8
+    if device.type == "cpu":
+        return bool({"amx_bf16", "avx512_bf16"} & _cpu_flags()) and torch.backends.mkldnn.is_available()
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device | str = "cpu") -> str:
+    """``"fp32"`` or ``"bf16"``: the precision ``precision`` means on ``device``.
+
+    Raises:
+        ValueError: ``precision`` is not one of ``"auto"``, ``"fp32"``, ``"bf16"``.
+
+    Example:
+        >>> resolve_precision("fp32", "cpu")
+        'fp32'
+        >>> resolve_precision("auto", "cpu") == ("bf16" if has_fast_bf16("cpu") else "fp32")
+        True
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if has_fast_bf16(device) else "fp32"
+    return precision
+
+
+def autocast(precision: str, device: torch.device | str = "cpu"):
+    """The autocast context of a resolved precision (``"fp32"``: no autocast)."""
+    device = torch.device(device)
+    if precision == "bf16":
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def full_precision(device_type: str):
+    """A region that runs in fp32 (or the dtype of its inputs) inside an autocast region."""
+    return torch.autocast(device_type, enabled=False)

@@ -20,7 +20,6 @@ Example:
 from __future__ import annotations
 
 import inspect
-
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 

@@ -94,8 +94,10 @@ def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen
     return StepResult(loss=loss, parts=parts)
 
 
-def motion_network_depth(model, batch: Clip, stage: StageConfig, step: int, gen: torch.Generator,
-                         cache: PredictionCache | None, precision: str = "fp32") -> tuple[torch.Tensor, dict[str, float]]:
+def motion_network_depth(
+    model, batch: Clip, stage: StageConfig, step: int, gen: torch.Generator, cache: PredictionCache | None,
+    precision: str = "fp32",
+) -> tuple[torch.Tensor, dict[str, float]]:
     """The keyframe depth (metres, ``[B, H, W]``) the motion network gets in a joint stage.
 
     Cached depths are stored in the clip's original geometry and brought into the augmented

@@ -100,8 +100,8 @@ def test_swapping_non_key_frames_leaves_depth_unchanged(model):
     for x, y in zip(a.depths + [a.sigma, a.entropy], b.depths + [b.sigma, b.entropy]):
         assert torch.allclose(x, y, atol=1e-5)
     # the whole coupled inference too (pairwise pose init, keyframe pose graph, mean pooling)
-    pa = model.predict(images, K, iterations=2)
-    pb = model.predict(images[:, perm], K, iterations=2)
+    pa = model.predict(images, K, iterations=2, precision="fp32")
+    pb = model.predict(images[:, perm], K, iterations=2, precision="fp32")
     assert torch.allclose(pa.depth, pb.depth, atol=1e-4)
     assert torch.allclose(pa.poses[:, perm], pb.poses, atol=1e-5)
 

@@ -14,6 +14,39 @@ from .._checks import check_shape
 from ..geometry import relative_pose, reproject, sample
 
 
+def plane_sweep(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
+                depths: torch.Tensor) -> torch.Tensor:
+    """Frames 1..N-1's features sampled on the keyframe's depth planes: ``Phi(F_j, Psi_kj(x, z_d))``.
+
+    Args:
+        features: ``[B, N, C, h, w]`` features of every frame (only frames 1..N-1 are sampled).
+        poses: ``[B, N, 4, 4]`` world-to-camera poses (translation in the unit of ``depths``).
+        intrinsics: ``[B, 4]`` at the features' resolution.
+        depths: ``[D]`` depth hypotheses.
+
+    Returns:
+        ``[B, N-1, C, D, h, w]``, zero where the sample falls outside frame j or behind its camera.
+    """
+    B, N, C, h, w = features.shape
+    D, E = depths.shape[0], N - 1
+    # the geometry in fp32 (or fp64) even when the features are bf16: 8 bits of mantissa would put
+    # the sample points a pixel or more off
+    geo = torch.float32 if features.dtype in (torch.bfloat16, torch.float16) else features.dtype
+    T = relative_pose(poses[:, :1], poses[:, 1:]).to(geo)  # [B, E, 4, 4] keyframe -> j
+    # one constant depth map per (batch, pair, hypothesis): Psi for every plane in one call
+    planes = depths.to(geo).view(1, 1, D, 1, 1).expand(B, E, D, h, w).reshape(B * E * D, h, w)
+    T_all = T[:, :, None].expand(B, E, D, 4, 4).reshape(B * E * D, 4, 4)
+    K_all = intrinsics.to(geo)[:, None].expand(B, E * D, 4).reshape(B * E * D, 4)
+    coords, in_front = reproject(planes, T_all, K_all, return_valid=True)
+    # points behind frame j's camera: moved far outside the image, where the sampler returns an
+    # exact zero (cheaper than masking the sampled volume afterwards)
+    coords = torch.where(in_front[..., None], coords, torch.full_like(coords, -1e4))
+
+    # sample all D planes of pair (b, j) at once: a [D*h, w] grid on frame j's [h, w] features
+    warped = sample(features[:, 1:].reshape(B * E, C, h, w), coords.view(B * E, D * h, w, 2))
+    return warped.view(B, E, C, D, h, w)
+
+
 def pairwise_cost_volume(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
                          depths: torch.Tensor) -> torch.Tensor:
     """Build the keyframe-vs-frame-j volumes for j = 1..N-1.
@@ -41,20 +74,6 @@ def pairwise_cost_volume(features: torch.Tensor, poses: torch.Tensor, intrinsics
     check_shape("intrinsics", intrinsics, [B, 4])
     check_shape("depths", depths, ["D"])
     D, E = depths.shape[0], N - 1
-
-    # the geometry in fp32 (or fp64) even when the features are bf16: 8 bits of mantissa would put
-    # the sample points a pixel or more off
-    geo = torch.float32 if features.dtype in (torch.bfloat16, torch.float16) else features.dtype
-    T = relative_pose(poses[:, :1], poses[:, 1:]).to(geo)  # [B, E, 4, 4] keyframe -> j
-    # one constant depth map per (batch, pair, hypothesis): Psi for every plane in one call
-    planes = depths.to(geo).view(1, 1, D, 1, 1).expand(B, E, D, h, w).reshape(B * E * D, h, w)
-    T_all = T[:, :, None].expand(B, E, D, 4, 4).reshape(B * E * D, 4, 4)
-    K_all = intrinsics.to(geo)[:, None].expand(B, E * D, 4).reshape(B * E * D, 4)
-    coords, in_front = reproject(planes, T_all, K_all, return_valid=True)
-
-    # sample all D planes of pair (b, j) at once: a [D*h, w] grid on frame j's [h, w] features
-    coords = coords.view(B * E, D * h, w, 2)
-    warped = sample(features[:, 1:].reshape(B * E, L, h, w), coords)  # zero outside frame j
-    warped = warped.view(B, E, L, D, h, w) * in_front.view(B, E, 1, D, h, w).to(warped.dtype)
+    warped = plane_sweep(features, poses, intrinsics, depths)
     key = features[:, :1, :, None].expand(B, E, L, D, h, w)
     return torch.cat([key, warped], dim=2)

@@ -14,15 +14,36 @@ Everything runs in the internal depth unit (metres * depth_scale).
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
 from ..geometry import scale_intrinsics
 from .config import ModelConfig
-from .cost_volume import pairwise_cost_volume
+from .cost_volume import pairwise_cost_volume, plane_sweep
 from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
 from .layers import Conv3d, Hourglass, PreActConv, Stem
 from .outputs import DepthOutput
+
+
+def _volume_format(volume: torch.Tensor) -> tuple[torch.dtype, torch.memory_format]:
+    """dtype and memory format the 3D network's convolutions run fastest in (see :func:`_volume_layout`)."""
+    if torch.is_autocast_enabled(volume.device.type) and volume.is_floating_point():
+        return torch.get_autocast_dtype(volume.device.type), torch.channels_last_3d
+    return volume.dtype, torch.contiguous_format
+
+
+def _mean_over_pairs(v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:
+    """``[B * E, C, D, h, w]`` -> the mean over the E pairs ``[B, C, D, h, w]``, in v's layout.
+
+    A sum of slices: a reduction over the pair dimension of a channels-last volume is a strided
+    pass several times slower than E - 1 element-wise additions.
+    """
+    v = v.unflatten(0, (batch, pairs))
+    total = v[:, 0].clone()
+    for e in range(1, pairs):
+        total += v[:, e]
+    return total / pairs
 
 
 def _volume_layout(volume: torch.Tensor) -> torch.Tensor:
@@ -32,10 +53,8 @@ def _volume_layout(volume: torch.Tensor) -> torch.Tensor:
     default layout and no reorder per convolution). In fp32: unchanged (the CPU's 2D path for
     small volumes needs the default layout).
     """
-    if torch.is_autocast_enabled(volume.device.type) and volume.is_floating_point():
-        dtype = torch.get_autocast_dtype(volume.device.type)
-        return volume.to(dtype=dtype, memory_format=torch.channels_last_3d)
-    return volume
+    dtype, layout = _volume_format(volume)
+    return volume.to(dtype=dtype, memory_format=layout)
 
 
 class DepthEncoder(nn.Module):
@@ -97,6 +116,32 @@ class DepthNetwork(nn.Module):
         values = depth_hypotheses(cfg.min_depth, cfg.max_depth, cfg.depth_bins) * cfg.depth_scale
         self.register_buffer("depth_values", values, persistent=False)
 
+    def _embedded_pairs(self, feats: torch.Tensor, poses: torch.Tensor, K4: torch.Tensor) -> torch.Tensor:
+        """``pair_embed([F_key, Phi(F_j, Psi_kj(x, z_d))])`` for every pair, without the 2L-channel volume.
+
+        The 1x1x1 embedding is linear in the channels and bilinear sampling is linear in the
+        values, so the two commute: ``W [F_key, Phi(F_j)] + b = (W_key F_key + b) + Phi(W_j F_j)``.
+        Embedding the 2D maps first and sampling C instead of 2L channels gives the same volume
+        (up to rounding) without building, concatenating and convolving the 2L-channel one, and
+        the result is written once, in the 3D network's layout (:func:`_volume_layout`).
+        """
+        B, N, L, h, w = feats.shape
+        weight, bias = self.pair_embed.weight[:, :, 0], self.pair_embed.bias  # [C, 2L, 1, 1]
+        key = F.conv2d(feats[:, 0], weight[:, :L], bias)  # [B, C, h, w]
+        others = F.conv2d(feats[:, 1:].flatten(0, 1), weight[:, L:]).view(B, N - 1, -1, h, w)
+        others = torch.cat([others[:, :1], others], dim=1)  # plane_sweep samples frames 1..N-1
+        warped = plane_sweep(others, poses, K4, self.depth_values)  # [B, N-1, C, D, h, w]
+        key = key[:, None, :, None].expand_as(warped)
+        dtype, layout = _volume_format(warped)
+        if layout is torch.channels_last_3d:
+            # one pass: the sum, the cast and the layout change together, written where the convs read
+            E, C, D = warped.shape[1:4]
+            out = torch.empty(B * E, D, h, w, C, dtype=dtype, device=warped.device)
+            torch.add(warped.flatten(0, 1).permute(0, 2, 3, 4, 1), key.flatten(0, 1).permute(0, 2, 3, 4, 1),
+                      out=out)
+            return out.permute(0, 4, 1, 2, 3)
+        return (warped + key).flatten(0, 1)
+
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """Features ``[B, N, L, H/4, W/4]`` of every frame of ``images [B, N, 3, H, W]`` (0-255).
 
@@ -132,15 +177,16 @@ class DepthNetwork(nn.Module):
 
         geo = torch.float32 if feats.dtype in (torch.bfloat16, torch.float16) else feats.dtype
         K4 = scale_intrinsics(intrinsics.to(geo), 0.25)  # geometry in fp32 (at least) whatever the features' dtype
-        volume = pairwise_cost_volume(feats, poses, K4, self.depth_values)  # [B, N-1, 2L, D, h, w]
         if self.cfg.volume_mode == "avg":
-            v = self.pair_embed(_volume_layout(volume.flatten(0, 1)))
-            v = v + self.pair_conv2(self.pair_conv1(v))
-            v = v.view(B, N - 1, *v.shape[1:]).mean(1)  # view pooling: any N, order-free
+            v = self._embedded_pairs(feats, poses, K4)  # [B (N-1), C, D, h, w]
+            r = self.pair_conv2(self.pair_conv1(v))
+            r += v
+            v = _mean_over_pairs(r, B, N - 1)  # view pooling: any N, order-free
         else:
             if N != self.cfg.frames:
                 raise ValueError(f"images: volume_mode 'concat' needs exactly frames = {self.cfg.frames} frames, "
                                  f"got {N}")
+            volume = pairwise_cost_volume(feats, poses, K4, self.depth_values)  # [B, N-1, 2L, D, h, w]
             L = feats.shape[2]
             # [F_key, Phi(F_1), ..., Phi(F_N-1)]: N L channels, frame-major (DeepV2D's backproject_cat)
             views = torch.cat([volume[:, 0, :L], volume[:, :, L:].flatten(1, 2)], dim=1)

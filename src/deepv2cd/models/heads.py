@@ -92,8 +92,9 @@ class DepthHead(nn.Module):
         self.logit = Conv3d(dim, 1, 1)
 
     def forward(self, volume: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-        x = F.relu(self.norm(volume))
-        x = F.relu(self.conv2(F.relu(self.conv1(x))))
+        x = self.norm(volume)
+        x = F.relu(x, inplace=x is not volume)
+        x = F.relu(self.conv2(F.relu(self.conv1(x), inplace=True)), inplace=True)
         logits = self.logit(x)[:, 0].float()  # [B, D, h, w]; fp32 from here (softmax over D follows)
         return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
 
@@ -120,10 +121,11 @@ class UncertaintyHead(nn.Module):
         self.convs = nn.ModuleList(Conv3d(a, b, 3, padding=1) for a, b in zip(widths[:-1], widths[1:]))
 
     def forward(self, volume: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-        x = F.relu(self.norm(volume))
+        x = self.norm(volume)
+        x = F.relu(x, inplace=x is not volume)
         for i, conv in enumerate(self.convs):
             x = conv(x)
             if i < len(self.convs) - 1:
-                x = F.relu(x)
+                x = F.relu(x, inplace=True)
         f = torch.sigmoid(x[:, 0].float().mean(1))  # collapse the D hypotheses: [B, h, w]; sigma in fp32
         return F.interpolate(f[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]

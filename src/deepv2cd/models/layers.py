@@ -138,7 +138,10 @@ class PreActConv(nn.Module):
         self.conv = _conv(dims, cin, cout, kernel, stride)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.conv(F.relu(self.norm(x)))
+        y = self.norm(x)
+        # in place when the norm made a new tensor (never on x itself: residual paths read it);
+        # a pass over the volume less, which matters for memory-bound 3D maps
+        return self.conv(F.relu(y, inplace=y is not x))
 
 
 class ResBlock2d(nn.Module):
@@ -165,7 +168,9 @@ class ResBlock2d(nn.Module):
         self.skip = nn.Conv2d(cin, cout, 1, stride=2) if stride == 2 else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.skip(x) + self.conv2(self.conv1(x))
+        y = self.conv2(self.conv1(x))
+        y += self.skip(x)  # in place on the fresh conv output: no extra volume
+        return y
 
 
 def upsample_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
@@ -220,13 +225,17 @@ class Hourglass(nn.Module):
         self.up = PreActConv(inner, dim, dims, norm, momentum=momentum)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x + self.res2(self.res1(x))
+        r = self.res2(self.res1(x))
+        r += x  # x + conv(conv(x)), in place on the fresh conv output
+        x = r
         pool = F.max_pool2d if self.dims == 2 else F.max_pool3d
         # autocast runs max_pool3d in fp32; a max is exact in bf16, so skip the two casts
         with torch.autocast(x.device.type, enabled=False):
             pooled = pool(x, 2, ceil_mode=True)
         low = self.up(self.inner(self.down(pooled)))
-        return upsample_like(low, x) + x
+        up = upsample_like(low, x)
+        up += x
+        return up
 
 
 class _Residual(nn.Module):
@@ -237,7 +246,9 @@ class _Residual(nn.Module):
         self.a, self.b = a, b
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x + self.b(self.a(x))
+        y = self.b(self.a(x))
+        y += x
+        return y
 
 
 class Stem(nn.Module):

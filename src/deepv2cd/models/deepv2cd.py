@@ -91,6 +91,7 @@ class DeepV2cD(nn.Module):
         depth_poses: torch.Tensor | None = None,
         pose_perturbation: torch.Tensor | None = None,
         precision: str = "fp32",
+        intermediate: bool = True,
     ) -> ModelOutput:
         """Coupled motion/depth inference returning every intermediate output (for training).
 
@@ -110,6 +111,8 @@ class DeepV2cD(nn.Module):
                 initial poses, translation part in the internal unit (DeepV2D's training delta).
             precision: ``"fp32"``, ``"bf16"`` (autocast; the geometry, the Gauss-Newton solve,
                 softmax, soft-argmax, entropy and sigma stay in fp32/fp64) or ``"auto"``.
+            intermediate: every depth head of every call (training); False runs only the last
+                head of each depth call (inference reads nothing else).
 
         Returns:
             :class:`ModelOutput` (internal unit): ``.motion[k]`` holds the 1 + 3 pose sets,
@@ -123,10 +126,10 @@ class DeepV2cD(nn.Module):
         precision = resolve_precision(precision, images.device)
         with autocast(precision, images.device):
             return self._coupled(images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
-                                 pose_perturbation)
+                                 pose_perturbation, intermediate)
 
     def _coupled(self, images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
-                 pose_perturbation) -> ModelOutput:
+                 pose_perturbation, intermediate=True) -> ModelOutput:
         B, N, _, H, W = images.shape
         global_mode = mode == "global"
         if depth_init is None:
@@ -154,7 +157,7 @@ class DeepV2cD(nn.Module):
                             perturbation=pose_perturbation if it == 0 else None, features=motion_feats)
             poses = m.final_poses
             d_poses = poses if fixed_poses is None else fixed_poses
-            d = self.depth(images, d_poses, intrinsics, features=depth_feats)
+            d = self.depth(images, d_poses, intrinsics, features=depth_feats, intermediate=intermediate)
             out.motion.append(m)
             out.depth.append(d)
             if it + 1 < iterations:  # the next motion call's depth (every frame's in global mode)
@@ -168,7 +171,8 @@ class DeepV2cD(nn.Module):
         depths = [key.depth]
         for i in range(1, N):
             order = [i] + [k for k in range(N) if k != i]
-            depths.append(self.depth(images[:, order], poses[:, order], intrinsics, features=features[:, order]).depth)
+            depths.append(self.depth(images[:, order], poses[:, order], intrinsics, features=features[:, order],
+                                     intermediate=False).depth)
         return torch.stack(depths, dim=1)
 
     def motion_only(
@@ -280,7 +284,8 @@ class DeepV2cD(nn.Module):
         self.eval()
         try:
             with torch.inference_mode():
-                out = self.forward(clip, K, iterations=iterations, mode=mode, precision=precision)
+                out = self.forward(clip, K, iterations=iterations, mode=mode, precision=precision,
+                                   intermediate=False)
         finally:
             self.train(was_training)
 

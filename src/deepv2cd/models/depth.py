@@ -24,6 +24,7 @@ from .cost_volume import pairwise_cost_volume, plane_sweep
 from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
 from .layers import Conv3d, Hourglass, PreActConv, Stem
 from .outputs import DepthOutput
+from .precision import fast_layout_2d
 
 
 def _volume_format(volume: torch.Tensor) -> tuple[torch.dtype, torch.memory_format]:
@@ -148,11 +149,11 @@ class DepthNetwork(nn.Module):
         They do not depend on the poses: coupled inference computes them once per clip.
         """
         B, N, _, H, W = images.shape
-        feats = self.encoder(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0)
-        return feats.view(B, N, *feats.shape[1:])
+        feats = self.encoder(fast_layout_2d(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0))
+        return feats.contiguous().view(B, N, *feats.shape[1:])
 
     def forward(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
-                features: torch.Tensor | None = None) -> DepthOutput:
+                features: torch.Tensor | None = None, intermediate: bool = True) -> DepthOutput:
         """Run the depth network.
 
         Args:
@@ -160,6 +161,8 @@ class DepthNetwork(nn.Module):
             poses: ``[B, N, 4, 4]`` world-to-camera poses, translation in the internal unit.
             intrinsics: ``[B, 4]`` at the images' resolution.
             features: ``[B, N, L, H/4, W/4]`` from :meth:`encode` (computed here when None).
+            intermediate: run every depth head (training supervises them all); False runs only
+                the last one, which is all inference reads.
 
         Returns:
             :class:`DepthOutput` (internal unit).
@@ -194,8 +197,11 @@ class DepthNetwork(nn.Module):
             v = v + self.pair_conv2(self.pair_conv1(v))
 
         logits, depths = [], []
-        for hourglass, head in zip(self.hourglasses, self.heads):
+        last = len(self.hourglasses) - 1
+        for k, (hourglass, head) in enumerate(zip(self.hourglasses, self.heads)):
             v = hourglass(v)
+            if k < last and not intermediate:
+                continue  # inference reads only the last head: skip the others (a third of the 3D time)
             lg = head(v, (H, W))
             logits.append(lg)
             depths.append(soft_argmax(lg, self.depth_values))

@@ -28,7 +28,7 @@ from .flow_net import ResidualFlowNet
 from .layers import Stem
 from .outputs import MotionOutput
 from .pose_init import PoseRegressor
-from .precision import full_precision
+from .precision import fast_layout_2d, full_precision
 
 # Depth below this (internal unit) is raised to it before reprojection: holes in a filled ground
 # truth or zeros at the border must not put points on the camera plane.
@@ -91,8 +91,8 @@ class MotionNetwork(nn.Module):
         They do not depend on the depth or the poses: coupled inference computes them once per clip.
         """
         B, N, _, H, W = images.shape
-        feats = self.encoder(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0)
-        return feats.view(B, N, *feats.shape[1:])
+        feats = self.encoder(fast_layout_2d(2.0 * images.reshape(B * N, 3, H, W) / 255.0 - 1.0))
+        return feats.contiguous().view(B, N, *feats.shape[1:])
 
     def forward(
         self,
@@ -176,7 +176,7 @@ class MotionNetwork(nn.Module):
             coords = coords.view(B, E, h, w, 2)
             valid = valid.view(B, E, h, w)
             if flow_override is None:
-                flow, logits = self.flownet(torch.cat([feats_i, warped], dim=1))
+                flow, logits = self.flownet(fast_layout_2d(torch.cat([feats_i, warped], dim=1)))
                 # fp32 from here: the targets are pixel positions (bf16 would round them to 1-2 px)
                 flow = flow.to(coords.dtype).permute(0, 2, 3, 1).reshape(B, E, h, w, 2)
                 logits = logits.to(coords.dtype).permute(0, 2, 3, 1).reshape(B, E, h, w, 2)

@@ -19,6 +19,7 @@ from torch import nn
 from ..geometry import se3_exp
 from .config import ModelConfig
 from .layers import he_init
+from .precision import fast_layout_2d
 
 
 def _conv(cin: int, cout: int, kernel: tuple[int, int], stride: int = 1) -> nn.Conv2d:
@@ -70,7 +71,7 @@ class PoseRegressor(nn.Module):
         else:
             key = images[:, :1].expand(B, N - 1, C, H, W)
             x = torch.cat([key, images[:, 1:]], dim=2).reshape(B * (N - 1), 2 * C, H, W)
-        x = F.avg_pool2d(x, 2, ceil_mode=True)  # half resolution (area resize)
+        x = fast_layout_2d(F.avg_pool2d(x, 2, ceil_mode=True))  # half resolution (area resize)
         for conv in self.convs:
             x = F.relu(conv(x))
         x = F.adaptive_avg_pool2d(x, self.grid)

@@ -74,3 +74,11 @@ def autocast(precision: str, device: torch.device | str = "cpu"):
 def full_precision(device_type: str):
     """A region that runs in fp32 (or the dtype of its inputs) inside an autocast region."""
     return torch.autocast(device_type, enabled=False)
+
+
+def fast_layout_2d(x: torch.Tensor) -> torch.Tensor:
+    """``[B, C, H, W]`` in channels-last under reduced-precision autocast (oneDNN's native layout:
+    the image encoders run 2-3x faster in it), unchanged otherwise."""
+    if torch.is_autocast_enabled(x.device.type):
+        return x.contiguous(memory_format=torch.channels_last)
+    return x

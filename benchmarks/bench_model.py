@@ -1,16 +1,21 @@
-"""Speed, memory and FLOPs of the DeepV2cD networks: the baseline for later speed work.
+"""Speed, memory and FLOPs of the DeepV2cD networks, in fp32 and bf16, beside this machine's conv rate.
 
 For each preset (``paper`` at 192 x 1088, ``cpu`` at 64 x 192; N = 5 frames, batch 1, random
-weights and images) it measures, in inference mode:
+weights and images), in one process:
 
-- one forward pass of the depth network, of the motion network (3 Flow-SE3 updates), and a full
-  ``predict`` with 5 iterations: median wall seconds over ``--repeats`` runs (and median CPU
-  seconds of all threads, steadier on a shared machine) and the peak resident memory of the
-  process during that measurement (Linux: VmHWM after resetting it);
-- the FLOPs of one depth-network pass (``torch.utils.flop_counter.FlopCounterMode``: convolutions
-  and matrix products; the bilinear sampling of the cost volume is not counted);
-- for the cpu preset, one training step (forward with 1 iteration + backward, train mode) at
-  batch 1 and 2.
+- the machine's 3D convolution rate, measured beside the model: four ``Conv3d(32, 32, 3)`` on
+  ``[1, 32, 32, 48, 272]`` in fp32 (default layout) and bf16 (channels-last), GFLOP/s;
+- ``predict`` with 5 iterations in fp32 and in bf16: median wall seconds over ``--repeats`` runs,
+  the peak resident memory of the process (Linux VmHWM after a reset), the effective rate
+  ``FIXED_GFLOP / seconds`` and its ratio to the measured bf16 conv rate. ``FIXED_GFLOP`` is the
+  work of the model before the fast path (5 iterations, both encoders and both depth heads in every
+  iteration, counted with ``FlopCounterMode``): 4318 GFLOP (paper) and 54.5 GFLOP (cpu), so the
+  rate compares wall times, not the FLOPs each version happens to do;
+- for the cpu preset: a training step (forward with 1 iteration, a stand-in loss on every
+  output, backward, RMSProp) at batch 2 in fp32 and bf16, and the forward of a Manydepth-style
+  two-frame network at the same size (``benchmarks/manydepth_like.py``: ResNet-18 matching
+  encoder with 96 bins, ResNet-18 pose network, Monodepth2 decoder; random weights, fp32 and bf16);
+- the FLOPs of one depth-network pass (convolutions and matrix products).
 
 It prints a table and writes ``benchmarks/results/bench_model.json``.
 
@@ -104,12 +109,12 @@ def depth_flops(model, images, poses, K) -> int:
     return int(counter.get_total_flops())
 
 
-def _train_step(model, opt, cfg, batch: int, device, sync):
+def _train_step(model, opt, cfg, batch: int, device, sync, precision: str = "fp32"):
     """One optimiser step on a stand-in loss touching every output (forward, 1 iteration, backward)."""
     images, K, _, depth = _clip(cfg, batch, device)
 
     def step():
-        out = model(images, K, depth_init=depth / cfg.depth_scale)
+        out = model(images, K, depth_init=depth / cfg.depth_scale, precision=precision)
         loss = sum(d.mean() for d in out.depths) + sum(p[..., :3, 3].abs().mean() for p in out.pose_sets)
         if out.sigmas[-1] is not None:
             loss = loss + out.sigmas[-1].mean()
@@ -121,6 +126,33 @@ def _train_step(model, opt, cfg, batch: int, device, sync):
     return step
 
 
+FIXED_GFLOP = {"paper": 4318.0, "cpu": 54.5}
+
+
+def conv3d_rates(device: torch.device, repeats: int = 3) -> dict:
+    """GFLOP/s of four Conv3d(32, 32, 3) on [1, 32, 32, 48, 272]: fp32 default layout, bf16 channels-last."""
+    torch.manual_seed(0)
+    x = torch.randn(1, 32, 32, 48, 272, device=device)
+    flops = 4 * 2 * 27 * 32 * 32 * x[0, 0].numel()
+    out = {}
+    for name, dtype, fmt in (("fp32", torch.float32, torch.contiguous_format),
+                             ("bf16_channels_last", torch.bfloat16, torch.channels_last_3d)):
+        convs = [torch.nn.Conv3d(32, 32, 3, padding=1).to(device, dtype).to(memory_format=fmt) for _ in range(4)]
+        xx = x.to(dtype).contiguous(memory_format=fmt)
+
+        def run(xx=xx, convs=convs):
+            with torch.inference_mode():
+                y = xx
+                for c in convs:
+                    y = c(y)
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+
+        m = measure(run, repeats)
+        out[name] = {"gflops": round(flops / m["median_s"] / 1e9, 1), "median_s": m["median_s"]}
+    return out
+
+
 def bench_preset(name: str, repeats: int, device: torch.device, train_steps: bool) -> dict:
     from deepv2cd.models import DeepV2cD, ModelConfig
 
@@ -130,39 +162,74 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
     images, K, poses, depth = _clip(cfg, 1, device)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
-    def run(fn):
-        def wrapped():
-            with torch.inference_mode():
-                fn()
-            sync()
-        return wrapped
-
     result = {"config": {"height": cfg.height, "width": cfg.width, "frames": cfg.frames,
-                         "depth_bins": cfg.depth_bins}, "parameters": model.num_parameters()}
+                         "depth_bins": cfg.depth_bins}, "parameters": model.num_parameters(),
+              "fixed_gflop": FIXED_GFLOP[name]}
     print(f"[{name}] {cfg.height} x {cfg.width}, N = {cfg.frames}, "
           f"{model.num_parameters()['total'] / 1e6:.2f} M parameters", flush=True)
-    result["depth_forward"] = measure(run(lambda: model.depth(images, poses, K)), repeats)
-    print(f"  depth network forward   {result['depth_forward']['median_s']:8.3f} s", flush=True)
-    result["motion_forward"] = measure(run(lambda: model.motion(images, depth, K)), repeats)
-    print(f"  motion network forward  {result['motion_forward']['median_s']:8.3f} s", flush=True)
-    # a paper-size predict takes minutes: fewer runs, no warm-up (first-call costs are negligible)
+    result["conv3d_rate"] = rates = conv3d_rates(device)
+    print(f"  conv3d rate             fp32 {rates['fp32']['gflops']:7.0f}  bf16 channels-last "
+          f"{rates['bf16_channels_last']['gflops']:7.0f} GFLOP/s", flush=True)
+    # a paper-size predict takes seconds: fewer runs
     slow = cfg.height * cfg.width > 100_000
-    result["predict_5_iterations"] = measure(
-        lambda: (model.predict(images, K, iterations=5), sync()), max(1, repeats // 2) if slow else repeats,
-        warmup=0 if slow else 1)
-    print(f"  predict, 5 iterations   {result['predict_5_iterations']['median_s']:8.3f} s", flush=True)
+    runs = max(2, repeats // 2) if slow else repeats
+    for precision in ("fp32", "bf16"):
+        m = measure(lambda precision=precision: (model.predict(images, K, iterations=5, precision=precision),
+                                                 sync()), runs)
+        m["effective_gflops"] = round(FIXED_GFLOP[name] / m["median_s"], 1)
+        m["fraction_of_bf16_conv3d_rate"] = round(m["effective_gflops"] / rates["bf16_channels_last"]["gflops"], 3)
+        result[f"predict_5_iterations_{precision}"] = m
+        print(f"  predict, 5 iterations, {precision}  {m['median_s']:8.3f} s  {m['effective_gflops']:7.0f} GFLOP/s "
+              f"({100 * m['fraction_of_bf16_conv3d_rate']:.0f} % of the bf16 conv3d rate), peak "
+              f"{m['peak_rss_mb']:.0f} MB", flush=True)
     result["depth_forward_flops"] = depth_flops(model, images, poses, K)
     print(f"  depth network FLOPs     {result['depth_forward_flops'] / 1e9:8.1f} G", flush=True)
 
     if train_steps:
         model.train()
         opt = torch.optim.RMSprop(model.parameters(), lr=1e-4)
-        for batch in (1, 2):
-            key = f"train_step_batch{batch}"
-            result[key] = measure(_train_step(model, opt, cfg, batch, device, sync), repeats, warmup=2)
-            print(f"  training step, batch {batch}  {result[key]['median_s']:8.3f} s", flush=True)
+        for precision in ("fp32", "bf16"):
+            key = f"train_step_batch2_{precision}"
+            result[key] = measure(_train_step(model, opt, cfg, 2, device, sync, precision), repeats, warmup=2)
+            print(f"  training step, batch 2, {precision}  {result[key]['median_s']:8.3f} s", flush=True)
         model.eval()
+        result["manydepth_like"] = manydepth_like(cfg, device, repeats)
+        md = result["manydepth_like"]
+        for precision in ("fp32", "bf16"):
+            ratio = result[f"predict_5_iterations_{precision}"]["median_s"] / md[precision]["median_s"]
+            md[precision]["deepv2cd_predict_ratio"] = round(ratio, 2)
+            print(f"  Manydepth-style 2-frame forward, {precision}  {md[precision]['median_s']:8.3f} s "
+                  f"(DeepV2cD predict / it: {ratio:.2f})", flush=True)
     return result
+
+
+def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
+    """The forward of benchmarks/manydepth_like.py at the preset's size, fp32 and bf16 autocast."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent / "manydepth_like.py"  # a sibling script, not a package
+    spec = importlib.util.spec_from_file_location("manydepth_like", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    ManydepthLike = module.ManydepthLike  # noqa: N806 (a class)
+
+    torch.manual_seed(0)
+    net = ManydepthLike().to(device).eval()
+    key = torch.rand(1, 3, cfg.height, cfg.width, device=device)
+    prev = torch.rand(1, 3, cfg.height, cfg.width, device=device)
+    K = torch.tensor([[0.58 * cfg.width, 1.92 * cfg.height, (cfg.width - 1) / 2, (cfg.height - 1) / 2]],
+                     device=device)
+    out = {"parameters": sum(p.numel() for p in net.parameters())}
+    for precision in ("fp32", "bf16"):
+        def run(precision=precision):
+            with torch.inference_mode(), torch.autocast(device.type, dtype=torch.bfloat16,
+                                                        enabled=precision == "bf16"):
+                net(key, prev, K)
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+
+        out[precision] = measure(run, max(repeats, 5))
+    return out
 
 
 def _in_subprocess(name: str, args: argparse.Namespace) -> dict:
@@ -208,12 +275,12 @@ def main(argv: list[str] | None = None) -> int:
     from deepv2cd.utils.atomic import atomic_write_text
 
     print()
-    print(f"{'preset':<7} {'depth fwd s':>11} {'motion fwd s':>12} {'predict(5) s':>12} {'peak MB':>8} "
-          f"{'depth GFLOP':>11}")
+    print(f"{'preset':<7} {'precision':<9} {'predict(5) s':>12} {'GFLOP/s':>8} {'of conv3d':>9} {'peak MB':>8}")
     for name, r in report["presets"].items():
-        peak = max(r[k]["peak_rss_mb"] for k in ("depth_forward", "motion_forward", "predict_5_iterations"))
-        print(f"{name:<7} {r['depth_forward']['median_s']:>11.3f} {r['motion_forward']['median_s']:>12.3f} "
-              f"{r['predict_5_iterations']['median_s']:>12.3f} {peak:>8.0f} {r['depth_forward_flops'] / 1e9:>11.1f}")
+        for precision in ("fp32", "bf16"):
+            m = r[f"predict_5_iterations_{precision}"]
+            print(f"{name:<7} {precision:<9} {m['median_s']:>12.3f} {m['effective_gflops']:>8.0f} "
+                  f"{100 * m['fraction_of_bf16_conv3d_rate']:>8.0f}% {m['peak_rss_mb']:>8.0f}")
     out = Path(args.out)
     atomic_write_text(out, json.dumps(report, indent=1) + "\n")
     print(f"wrote {out}")

@@ -40,6 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="cpu, cuda, ... (default: cuda when available)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace --out even when it is not a demo folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -102,6 +104,8 @@ def run(args) -> int:
     replace = _demo_folder(out, args.overwrite)
     device = pick_device(args.device)
     model, trained, weights, notes = build_model(args.checkpoint, device)
+    if args.compile:
+        model.compile_networks()
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
     cfg = model.config

@@ -53,6 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ... (default: cpu)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--no-report", action="store_true", help="write metrics.json only")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -139,6 +141,8 @@ def run(args) -> int:
     from ..models import DeepV2cD
 
     model = DeepV2cD.from_pretrained(str(stem))
+    if args.compile:
+        model.compile_networks()
     cfg = model.config
     # The whole split is requested (loaders index lazily) so that its size can be reported; the
     # runner stops after --limit clips.

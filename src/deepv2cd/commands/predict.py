@@ -63,6 +63,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (default: cuda when available)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -165,6 +167,8 @@ def run(args) -> int:
     device = pick_device(args.device)
 
     model = load_model(checkpoint, device)
+    if args.compile:
+        model.compile_networks()
     cfg = model.config
     folder, notes = load_input(args, (cfg.height, cfg.width))
     total = len(folder)

@@ -311,6 +311,28 @@ class DeepV2cD(nn.Module):
             precision=precision,
         )
 
+    # --- compilation ------------------------------------------------------------------------------
+    def compile_networks(self, dynamic: bool | None = False) -> DeepV2cD:
+        """``torch.compile`` the convolutional parts in place (optional; eager is the default).
+
+        Compiled: the image encoders, the residual-flow U-Net, the 3D hourglasses and the depth and
+        uncertainty heads, i.e. the layers whose memory-bound batch norm, ReLU and sums the
+        compiler fuses. The geometry, the cost volume and the Gauss-Newton solve stay eager. The
+        parameters, checkpoints and outputs (to rounding) are unchanged; the first call of each
+        input size compiles (seconds to minutes), later calls reuse it.
+
+        Raises:
+            RuntimeError: this torch build cannot compile (e.g. no C++ compiler for the CPU backend),
+                raised at the first call.
+        """
+        parts = [self.motion.encoder, self.motion.flownet, self.depth.encoder, *self.depth.hourglasses,
+                 *self.depth.heads]
+        if self.depth.uncertainty is not None:
+            parts.append(self.depth.uncertainty)
+        for part in parts:
+            part.compile(dynamic=dynamic)
+        return self
+
     # --- checkpoints ------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, record: dict[str, Any] | None = None):
         """Write ``<path>.safetensors`` and ``<path>.json`` (config and the training ``record``).

@@ -134,14 +134,15 @@ class DepthNetwork(nn.Module):
         warped = plane_sweep(others, poses, K4, self.depth_values)  # [B, N-1, C, D, h, w]
         key = key[:, None, :, None].expand_as(warped)
         dtype, layout = _volume_format(warped)
-        if layout is torch.channels_last_3d:
+        needs_grad = torch.is_grad_enabled() and (warped.requires_grad or key.requires_grad)
+        if layout is torch.channels_last_3d and not needs_grad:
             # one pass: the sum, the cast and the layout change together, written where the convs read
             E, C, D = warped.shape[1:4]
             out = torch.empty(B * E, D, h, w, C, dtype=dtype, device=warped.device)
             torch.add(warped.flatten(0, 1).permute(0, 2, 3, 4, 1), key.flatten(0, 1).permute(0, 2, 3, 4, 1),
                       out=out)
             return out.permute(0, 4, 1, 2, 3)
-        return (warped + key).flatten(0, 1)
+        return _volume_layout((warped + key).flatten(0, 1))
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """Features ``[B, N, L, H/4, W/4]`` of every frame of ``images [B, N, 3, H, W]`` (0-255).

@@ -183,6 +183,8 @@ class TrainConfig:
         precision: ``"fp32"``, ``"bf16"`` (autocast on the matrix units; the geometry, the
             Gauss-Newton solve, softmax, entropy, sigma and the losses stay in fp32/fp64) or
             ``"auto"`` (bf16 where the hardware runs it natively). The choice is in the record.
+        compile: ``torch.compile`` the convolutional layers (``DeepV2cD.compile_networks``; off by
+            default: the first steps compile).
         weight_regularization: add the L2 terms DeepV2D attaches to its layers (0.5 * 5e-4 * |W|^2
             on the residual-flow network's kernels, 0.5 * 5e-5 * |W|^2 on every other conv
             kernel). DeepV2D attaches them but never adds them to its loss, so its value is False.
@@ -207,6 +209,7 @@ class TrainConfig:
     optimizer: str = "rmsprop-tf"
     grad_clip: float = 1.0
     precision: str = "fp32"
+    compile: bool = False
     weight_regularization: bool = False
     checkpoint_every: int = 200
     val_every: int = 0

@@ -183,6 +183,8 @@ class Trainer:
         from ..models.precision import resolve_precision
 
         self.precision = resolve_precision(config.precision, self.info.device)
+        if config.compile:
+            self.model.compile_networks()
         self.net = D.wrap(EntryPoints(self.model), self.info)
         self.cache = PredictionCache(self.paths.cache)
         self.writer = None

@@ -1,0 +1,131 @@
+"""bf16 against fp32, the exact rewrites of the fast path, and the precision switch."""
+
+import pytest
+import torch
+
+from deepv2cd.data import collate
+from deepv2cd.data.synthdrive import SynthDrive
+from deepv2cd.models import DeepV2cD, ModelConfig, scale_translation
+from deepv2cd.models.cost_volume import pairwise_cost_volume
+from deepv2cd.models.precision import has_fast_bf16, resolve_precision
+
+SIZE = (64, 128)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return collate([SynthDrive.split("val", frames=3, size=SIZE, gt="dense")[0]])
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    m = DeepV2cD(ModelConfig.preset("cpu").replace(height=SIZE[0], width=SIZE[1], frames=3)).eval()
+    # non-trivial batch-norm statistics, as a trained model has
+    with torch.no_grad():
+        for mod in m.modules():
+            if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm) and mod.affine:
+                mod.running_mean.uniform_(-0.2, 0.2)
+                mod.running_var.uniform_(0.5, 2.0)
+                mod.weight.uniform_(0.5, 1.5)
+    return m
+
+
+def test_resolve_precision():
+    assert resolve_precision("fp32") == "fp32" and resolve_precision("bf16") == "bf16"
+    assert resolve_precision("auto", "cpu") == ("bf16" if has_fast_bf16("cpu") else "fp32")
+    with pytest.raises(ValueError, match="precision: expected one of auto, fp32, bf16, got 'fp16'"):
+        resolve_precision("fp16")
+
+
+def test_bf16_predictions_match_fp32():
+    """The shipped model on SynthDrive validation clips: bf16 and fp32 agree far inside its error."""
+    from pathlib import Path
+
+    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-cpu-synthdrive"
+    model = DeepV2cD.from_pretrained(weights)
+    cfg = model.config
+    data = SynthDrive.split("val", frames=5, size=(cfg.height, cfg.width))
+    clip = collate([data[i] for i in range(6)])
+    a = model.predict(clip.images, clip.intrinsics, precision="fp32")
+    b = model.predict(clip.images, clip.intrinsics, precision="bf16")
+    assert a.precision == "fp32" and b.precision == "bf16"
+    for name in ("depth", "sigma", "entropy", "poses", "confidence"):
+        y = getattr(b, name)
+        assert y.dtype == torch.float32 and torch.isfinite(y).all(), name  # public outputs stay fp32
+    assert ((a.depth - b.depth).abs() / a.depth).mean() < 0.01  # the model's own abs rel is ~0.10
+    assert (a.entropy - b.entropy).abs().mean() < 0.02
+    assert (a.sigma - b.sigma).abs().mean() < 0.01 * a.sigma.mean()
+    # the coupled pose estimate amplifies rounding (single poses move by up to ~10 cm), but the
+    # error against the true poses is the same
+    from deepv2cd.eval.poses import pose_errors
+
+    def mean_errors(pred):
+        errs = [pose_errors(pred.poses[i], clip.poses[i]) for i in range(len(clip.images))]
+        return {k: float(torch.stack([e[k].mean() for e in errs]).mean()) for k in ("trans_m", "rot_deg")}
+
+    ea, eb = mean_errors(a), mean_errors(b)
+    assert abs(ea["trans_m"] - eb["trans_m"]) < 0.15 * ea["trans_m"] + 0.02, (ea, eb)
+    assert abs(ea["rot_deg"] - eb["rot_deg"]) < 0.15 * ea["rot_deg"] + 0.05, (ea, eb)
+
+
+def test_bf16_training_step_gives_fp32_losses_and_gradients(model, clip):
+    m = DeepV2cD(model.config).train()
+    m.load_state_dict(model.state_dict())
+    out = m(clip.images, clip.intrinsics, precision="bf16", depth_init=torch.full(clip.depth.shape, 10.0))
+    assert all(d.dtype == torch.float32 for d in out.depths)
+    assert all(p.dtype == torch.float32 for p in out.pose_sets)
+    loss = sum(d.mean() for d in out.depths) + out.sigmas[-1].mean()
+    loss.backward()
+    grads = [p.grad for p in m.parameters() if p.grad is not None]
+    assert grads and all(g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+
+
+def test_embedded_pairs_equal_the_embedded_pairwise_volume(model, clip):
+    """The 1x1x1 embedding before the plane sweep equals embedding the 2L-channel volume."""
+    net = model.depth
+    poses = scale_translation(clip.poses, model.config.depth_scale)
+    from deepv2cd.geometry import scale_intrinsics
+
+    K4 = scale_intrinsics(clip.intrinsics, 0.25)
+    with torch.no_grad():
+        feats = net.encode(clip.images).double()
+        net64 = net.double()
+        fast = net64._embedded_pairs(feats, poses.double(), K4.double())
+        volume = pairwise_cost_volume(feats, poses.double(), K4.double(), net64.depth_values.double())
+        slow = torch.nn.functional.conv3d(volume.flatten(0, 1), net64.pair_embed.weight, net64.pair_embed.bias)
+        net.float()
+    assert torch.allclose(fast, slow, atol=1e-10)
+
+
+def test_encoders_run_once_per_clip_and_give_the_same_outputs(model, clip):
+    calls = {"motion": 0, "depth": 0}
+    hooks = [model.motion.encoder.register_forward_hook(lambda *a: calls.__setitem__("motion", calls["motion"] + 1)),
+             model.depth.encoder.register_forward_hook(lambda *a: calls.__setitem__("depth", calls["depth"] + 1))]
+    try:
+        with torch.no_grad():
+            out = model(clip.images, clip.intrinsics, iterations=3)
+    finally:
+        for h in hooks:
+            h.remove()
+    assert calls == {"motion": 1, "depth": 1}
+    # the same as recomputing the features in every call
+    with torch.no_grad():
+        depth = torch.full(clip.depth.shape, model.config.init_depth * model.config.depth_scale)
+        poses = None
+        for it in range(3):
+            m = model.motion(clip.images, depth, clip.intrinsics, poses)
+            poses = m.final_poses
+            d = model.depth(clip.images, poses, clip.intrinsics)
+            depth = d.depth
+            assert torch.equal(m.final_poses, out.motion[it].final_poses)
+            assert torch.equal(d.depth, out.depth[it].depth)
+
+
+def test_inference_runs_only_the_last_head_with_the_same_result(model, clip):
+    with torch.no_grad():
+        full = model(clip.images, clip.intrinsics, iterations=2)
+        last = model(clip.images, clip.intrinsics, iterations=2, intermediate=False)
+    assert len(last.depth[-1].depths) == 1 and len(full.depth[-1].depths) == model.config.hg3d_count
+    assert torch.equal(full.final_depth, last.final_depth)
+    assert torch.equal(full.depth[-1].sigma, last.depth[-1].sigma)

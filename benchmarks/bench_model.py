@@ -187,7 +187,7 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
 
     if train_steps:
         model.train()
-        opt = torch.optim.RMSprop(model.parameters(), lr=1e-4)
+        opt = torch.optim.RMSprop(model.parameters(), lr=1e-4, foreach=True)
         for precision in ("fp32", "bf16"):
             key = f"train_step_batch2_{precision}"
             result[key] = measure(_train_step(model, opt, cfg, 2, device, sync, precision), repeats, warmup=2)

@@ -186,3 +186,23 @@ def test_bad_inputs():
         frame_graph(1)
     with pytest.raises(ValueError, match="mode"):
         frame_graph(3, "chain")
+
+
+def test_keyframe_block_solve_equals_the_full_system():
+    """The per-edge 6 x 6 solves of a keyframe graph give the full 6(N-1) system's update."""
+    torch.manual_seed(3)
+    B, N, H, W = 2, 4, 6, 8
+    xi = torch.randn(B, N, 6, dtype=torch.float64) * 0.05
+    xi[:, 0] = 0
+    poses = se3_exp(xi)
+    depth = torch.rand(B, H, W, dtype=torch.float64) * 4 + 1
+    K = torch.tensor([[8.0, 8.0, 3.5, 2.5]], dtype=torch.float64).repeat(B, 1)
+    targets = torch.rand(B, N - 1, H, W, 2, dtype=torch.float64) * 8
+    weights = torch.rand(B, N - 1, H, W, 2, dtype=torch.float64)
+    ii, jj = frame_graph(N, "keyframe")
+    fast = gauss_newton_step(poses, depth, targets, weights, K, ii, jj)
+    # the same edges listed in another order take the general (scattered block matrix) path
+    order = torch.tensor([2, 0, 1])
+    full = gauss_newton_step(poses, depth, targets[:, order], weights[:, order], K, ii[order], jj[order])
+    assert torch.allclose(fast, full, atol=1e-12)
+    assert not torch.allclose(fast, poses, atol=1e-6)  # the step moved the poses

@@ -77,6 +77,29 @@ def projection_jacobian(points: torch.Tensor, intrinsics: torch.Tensor) -> torch
     return torch.stack([row_u, row_v], dim=-2)
 
 
+def point_jacobians(points: torch.Tensor, intrinsics: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows ``(J_u, J_v)`` of ``J = J_proj(X) [I | -[X]x]``, the pixel motion under ``exp(xi) X``.
+
+    Written out (``x = X/Z``, ``y = Y/Z``): ``J_u = [fx/Z, 0, -fx x/Z, -fx x y, fx (1 + x^2), -fx y]``,
+    ``J_v = [0, fy/Z, -fy y/Z, -fy (1 + y^2), fy x y, fy x]``; the same as
+    ``projection_jacobian(X) @ [I | -[X]x]`` without the per-pixel matrix products.
+
+    Args:
+        points: ``[n, P, 3]``; intrinsics: ``[n, 4]``.
+
+    Returns:
+        Two ``[n, P, 6]`` tensors.
+    """
+    fx, fy = intrinsics[:, 0, None], intrinsics[:, 1, None]
+    X, Y, Z = points.unbind(-1)
+    inv_z = 1.0 / Z.clamp_min(MIN_DEPTH)
+    x, y = X * inv_z, Y * inv_z
+    zero = torch.zeros_like(x)
+    ju = torch.stack([fx * inv_z, zero, -fx * x * inv_z, -fx * x * y, fx * (1 + x * x), -fx * y], dim=-1)
+    jv = torch.stack([zero, fy * inv_z, -fy * y * inv_z, -fy * (1 + y * y), fy * x * y, fy * x], dim=-1)
+    return ju, jv
+
+
 def _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj):
     """Per-edge sums ``A_e = sum J_j^T W J_j`` [B, E, 6, 6] and ``c_e = sum J_j^T W r`` [B, E, 6]."""
     B, E, H, W, _ = targets.shape
@@ -84,23 +107,30 @@ def _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj):
     g_ij = poses[:, jj] @ se3_inverse(poses[:, ii])  # [B, E, 4, 4]
 
     # float64 from here: the normal equations sum tens of thousands of pixels
-    K = intrinsics.double()
-    X_i = backproject(Z_i.reshape(B * E, H, W).double(), K.repeat_interleave(E, 0))
+    K = intrinsics.double().repeat_interleave(E, 0)
+    X_i = backproject(Z_i.reshape(B * E, H, W).double(), K)
     X_j = transform_points(g_ij.reshape(B * E, 4, 4).double(), X_i)
-    uv, in_front = project(X_j, K.repeat_interleave(E, 0), return_valid=True)
-    valid = in_front & (Z_i.reshape(B * E, H, W) > 0)
+    uv, in_front = project(X_j, K, return_valid=True)
+    valid = (in_front & (Z_i.reshape(B * E, H, W) > 0)).reshape(B * E, H * W)
 
-    w = weights.reshape(B * E, H, W, 2).double() * valid[..., None]
-    r = torch.where(valid[..., None], targets.reshape(B * E, H, W, 2).double() - uv, torch.zeros_like(uv))
+    w = weights.reshape(B * E, H * W, 2).double() * valid[..., None]
+    r = targets.reshape(B * E, H * W, 2).double() - uv.reshape(B * E, H * W, 2)
+    r = torch.where(valid[..., None], r, torch.zeros_like(r))
 
-    eye = torch.eye(3, dtype=X_j.dtype, device=X_j.device).expand(*X_j.shape[:-1], 3, 3)
-    J_point = torch.cat([eye, -skew(X_j)], dim=-1)  # d(exp(xi) X)/d xi at xi = 0, [.., 3, 6]
-    J = projection_jacobian(X_j, K.repeat_interleave(E, 0)) @ J_point  # [.., 2, 6]
-
-    Jw = J * w[..., None]
-    A = torch.einsum("nhwka,nhwkb->nab", Jw, J).reshape(B, E, 6, 6)
-    c = torch.einsum("nhwka,nhwk->na", Jw, r).reshape(B, E, 6)
+    ju, jv = point_jacobians(X_j.reshape(B * E, H * W, 3), K)
+    J = torch.cat([ju, jv], dim=1)  # [n, 2P, 6]: u rows, then v rows
+    Jw = J * torch.cat([w[..., 0], w[..., 1]], dim=1)[..., None]
+    A = (Jw.transpose(1, 2) @ J).reshape(B, E, 6, 6)
+    c = (Jw.transpose(1, 2) @ torch.cat([r[..., 0], r[..., 1]], dim=1)[..., None]).reshape(B, E, 6)
     return A, c, se3_adjoint(g_ij.double())
+
+
+def _damped_solve(H: torch.Tensor, b: torch.Tensor, lambda_ep: float, lambda_lm: float, clip: float) -> torch.Tensor:
+    """``(H + lambda_ep I + lambda_lm diag(H)) xi = b`` for ``[.., n, n]``, NaN-guarded and clipped."""
+    eye = torch.eye(H.shape[-1], dtype=H.dtype, device=H.device)
+    damped = H + lambda_ep * eye + lambda_lm * torch.diag_embed(torch.diagonal(H, dim1=-2, dim2=-1))
+    xi = torch.linalg.solve(damped, b[..., None])[..., 0]
+    return torch.where(torch.isfinite(xi), xi, torch.zeros_like(xi)).clamp(-clip, clip)
 
 
 def gauss_newton_step(
@@ -154,30 +184,30 @@ def gauss_newton_step(
         raise ValueError(f"ii, jj: edges must join two different frames of the {N} given")
 
     A, c, adj = _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj)
-    adj_t = adj.transpose(-1, -2)
-
-    # scatter the edge blocks into the [N, N] block matrix (index_put keeps autograd)
-    Hm = torch.zeros(N, N, B, 6, 6, dtype=A.dtype, device=A.device)
-    bv = torch.zeros(N, B, 6, dtype=A.dtype, device=A.device)
-    At, ct = A.transpose(0, 1), c.transpose(0, 1)  # [E, B, ...]
-    adj_e, adj_te = adj.transpose(0, 1), adj_t.transpose(0, 1)
-    Hm = Hm.index_put((jj, jj), At, accumulate=True)
-    Hm = Hm.index_put((ii, ii), adj_te @ At @ adj_e, accumulate=True)
-    Hm = Hm.index_put((ii, jj), -adj_te @ At, accumulate=True)
-    Hm = Hm.index_put((jj, ii), -At @ adj_e, accumulate=True)
-    bv = bv.index_put((jj,), ct, accumulate=True)
-    bv = bv.index_put((ii,), -(adj_te @ ct[..., None])[..., 0], accumulate=True)
-
     free = torch.tensor([k for k in range(N) if k != fixed], device=A.device)
     F_ = len(free)
-    Hf = Hm[free][:, free].permute(2, 0, 3, 1, 4).reshape(B, 6 * F_, 6 * F_)
-    bf = bv[free].permute(1, 0, 2).reshape(B, 6 * F_)
 
-    eye = torch.eye(6 * F_, dtype=Hf.dtype, device=Hf.device)
-    damped = Hf + lambda_ep * eye + lambda_lm * torch.diag_embed(torch.diagonal(Hf, dim1=-2, dim2=-1))
-    xi = torch.linalg.solve(damped, bf[..., None])[..., 0]
-    xi = torch.where(torch.isfinite(xi), xi, torch.zeros_like(xi)).clamp(-clip, clip)
-    xi = xi.reshape(B, F_, 6).to(poses.dtype)
+    if bool((ii == fixed).all()) and torch.equal(jj, free):
+        # keyframe graph (every edge leaves the fixed pose, one edge per free pose): the system is
+        # block diagonal, one 6 x 6 solve per edge, exactly the full solve's answer
+        xi = _damped_solve(A, c, lambda_ep, lambda_lm, clip).to(poses.dtype)  # [B, E = F, 6]
+    else:
+        adj_t = adj.transpose(-1, -2)
+        # scatter the edge blocks into the [N, N] block matrix (index_put keeps autograd)
+        Hm = torch.zeros(N, N, B, 6, 6, dtype=A.dtype, device=A.device)
+        bv = torch.zeros(N, B, 6, dtype=A.dtype, device=A.device)
+        At, ct = A.transpose(0, 1), c.transpose(0, 1)  # [E, B, ...]
+        adj_e, adj_te = adj.transpose(0, 1), adj_t.transpose(0, 1)
+        Hm = Hm.index_put((jj, jj), At, accumulate=True)
+        Hm = Hm.index_put((ii, ii), adj_te @ At @ adj_e, accumulate=True)
+        Hm = Hm.index_put((ii, jj), -adj_te @ At, accumulate=True)
+        Hm = Hm.index_put((jj, ii), -At @ adj_e, accumulate=True)
+        bv = bv.index_put((jj,), ct, accumulate=True)
+        bv = bv.index_put((ii,), -(adj_te @ ct[..., None])[..., 0], accumulate=True)
+
+        Hf = Hm[free][:, free].permute(2, 0, 3, 1, 4).reshape(B, 6 * F_, 6 * F_)
+        bf = bv[free].permute(1, 0, 2).reshape(B, 6 * F_)
+        xi = _damped_solve(Hf, bf, lambda_ep, lambda_lm, clip).reshape(B, F_, 6).to(poses.dtype)
 
     update = torch.eye(4, dtype=poses.dtype, device=poses.device).repeat(B, N, 1, 1)
     update = update.index_put((torch.arange(B)[:, None], free[None]), se3_exp(xi))

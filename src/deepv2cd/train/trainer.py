@@ -196,8 +196,9 @@ class Trainer:
     def _optimizers(self, stage: StageConfig) -> dict[str, torch.optim.Optimizer]:
         make = {
             "rmsprop-tf": lambda params, lr: TFRMSprop(params, lr=lr),
-            "rmsprop": lambda params, lr: torch.optim.RMSprop(params, lr=lr),
-            "adam": lambda params, lr: torch.optim.Adam(params, lr=lr),
+            # foreach: one multi-tensor kernel per update instead of one per parameter (same math)
+            "rmsprop": lambda params, lr: torch.optim.RMSprop(params, lr=lr, foreach=True),
+            "adam": lambda params, lr: torch.optim.Adam(params, lr=lr, foreach=True),
         }[self.config.optimizer]
         motion_params = list(self.model.motion.parameters())
         if stage.motion_bn_frozen:  # DeepV2D: the motion batch norm is not trained after stage 1

@@ -24,7 +24,7 @@ import torch
 
 from .._checks import check_intrinsics, check_shape
 from .camera import MIN_DEPTH, backproject, project, transform_points
-from .se3 import se3_adjoint, se3_exp, se3_inverse, skew
+from .se3 import se3_adjoint, se3_exp, se3_inverse
 
 LAMBDA_EP = 100.0
 LAMBDA_LM = 1e-4

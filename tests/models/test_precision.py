@@ -56,8 +56,10 @@ def test_bf16_predictions_match_fp32():
     assert ((a.depth - b.depth).abs() / a.depth).mean() < 0.01  # the model's own abs rel is ~0.10
     assert (a.entropy - b.entropy).abs().mean() < 0.02
     assert (a.sigma - b.sigma).abs().mean() < 0.01 * a.sigma.mean()
-    # the coupled pose estimate amplifies rounding (single poses move by up to ~10 cm), but the
-    # error against the true poses is the same
+    travel = a.poses[:, 1:, :3, 3].norm(dim=-1)
+    moved = (a.poses - b.poses)[:, 1:, :3, 3].norm(dim=-1)
+    assert (moved < 0.05 * travel + 0.03).all() and moved.mean() < 0.02, moved
+    # and the error against the true poses is the same
     from deepv2cd.eval.poses import pose_errors
 
     def mean_errors(pred):
@@ -129,3 +131,19 @@ def test_inference_runs_only_the_last_head_with_the_same_result(model, clip):
     assert len(last.depth[-1].depths) == 1 and len(full.depth[-1].depths) == model.config.hg3d_count
     assert torch.equal(full.final_depth, last.final_depth)
     assert torch.equal(full.depth[-1].sigma, last.depth[-1].sigma)
+
+
+def test_geometry_ignores_autocast():
+    """Poses, reprojection and the plane sweep stay fp32 inside a bf16 region (matmuls included)."""
+    from deepv2cd.geometry import reproject, se3_exp
+
+    g = torch.Generator().manual_seed(0)
+    xi = torch.randn(2, 6, generator=g) * torch.tensor([0.3, 0.1, 1.0, 0.02, 0.05, 0.01])
+    depth = torch.rand(2, 48, 272, generator=g) * 10 + 2
+    K = torch.tensor([[181.0, 184.0, 135.5, 23.5]]).repeat(2, 1)
+    ref = reproject(depth, se3_exp(xi), K)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        T = se3_exp(xi)
+        got = reproject(depth, T, K)
+    assert T.dtype == torch.float32 and got.dtype == torch.float32
+    assert (got - ref).abs().max() < 1e-3  # bf16 matmuls would be off by up to a pixel

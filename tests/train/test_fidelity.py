@@ -138,9 +138,15 @@ def test_semi_stage_trains_on_clips_without_depth(model, clip, missing, tmp_path
 def test_semi_motion_input_is_the_models_own_depth_not_the_lidar(model, clip):
     batch = collate([clip])
     stage = StageConfig(kind="joint", mode="semi")
+    stats = [b.clone() for name, b in model.depth.named_buffers() if "running" in name]
     fed, _ = motion_network_depth(model, batch, stage, 0, torch.Generator().manual_seed(0), None)
+    after = [b for name, b in model.depth.named_buffers() if "running" in name]
+    assert all(torch.equal(x, y) for x, y in zip(stats, after))  # the extra pass moves no statistics
+    assert model.depth.training  # and the mode is restored
+    model.depth.eval()
     with torch.no_grad():
         own = model.depth_only(batch.images, batch.poses, batch.intrinsics).depth[0].depth / model.config.depth_scale
+    model.depth.train()
     assert torch.allclose(fed, own, atol=1e-5)
     assert not torch.allclose(fed, L.fill_depth(batch.depth), atol=1e-1)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import torch
 
 from .._checks import check_intrinsics, check_shape
+from ._precision import geometry_precision
 
 # Points closer than this to the camera plane are treated as behind it: they are projected with
 # z clamped to this value (finite coordinates) and flagged invalid by ``project(..., return_valid)``.
@@ -34,6 +35,7 @@ def _expand_intrinsics(K: torch.Tensor, ndim: int) -> torch.Tensor:
     return K.reshape(K.shape[0], *([1] * (ndim - 2)), 4)
 
 
+@geometry_precision
 def backproject(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     """``pi_inv``: lift every pixel to the 3D point at its depth, ``Z [(u - cx)/fx, (v - cy)/fy, 1]``.
 
@@ -60,6 +62,7 @@ def backproject(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     return torch.stack([x * depth, y * depth, depth], dim=-1)
 
 
+@geometry_precision
 def project(points: torch.Tensor, intrinsics: torch.Tensor, return_valid: bool = False):
     """``pi``: pinhole projection ``[fx X/Z + cx, fy Y/Z + cy]``.
 
@@ -91,6 +94,7 @@ def project(points: torch.Tensor, intrinsics: torch.Tensor, return_valid: bool =
     return (uv, valid) if return_valid else uv
 
 
+@geometry_precision
 def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Apply rigid transforms ``T [B, 4, 4]`` to points ``[B, ..., 3]``."""
     check_shape("T", T, ["B", 4, 4])
@@ -103,6 +107,7 @@ def transform_points(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     return out.reshape(shape)
 
 
+@geometry_precision
 def reproject(depth: torch.Tensor, T_ij: torch.Tensor, intrinsics: torch.Tensor, return_valid: bool = False):
     """``Psi``: where each pixel of view i lands in view j, ``pi(g_ij pi_inv(x, Z))``.
 
@@ -129,6 +134,7 @@ def reproject(depth: torch.Tensor, T_ij: torch.Tensor, intrinsics: torch.Tensor,
     return uv
 
 
+@geometry_precision
 def induced_flow(depth: torch.Tensor, T_ij: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     """Optical flow from view i to view j induced by depth and camera motion: ``Psi(x) - x``.
 
@@ -186,6 +192,7 @@ def flip_intrinsics(intrinsics: torch.Tensor, width: int) -> torch.Tensor:
     return out
 
 
+@geometry_precision
 def flip_poses(poses: torch.Tensor) -> torch.Tensor:
     """World-to-camera poses of the mirrored scene seen in flipped images: ``D g D``, ``D = diag(-1,1,1,1)``.
 
@@ -225,6 +232,7 @@ def intrinsics_matrix(intrinsics: torch.Tensor) -> torch.Tensor:
     return torch.stack(rows, dim=-2)
 
 
+@geometry_precision
 def rotation_homography(intrinsics: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
     """Pixel map ``x' ~ K R K^-1 x`` from a camera to the same camera rotated by ``R`` about its centre.
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 
 from .._checks import check_shape
+from ._precision import geometry_precision
 
 # Below this squared angle the closed forms lose precision (catastrophic cancellation in
 # 1 - cos and theta - sin); their 4-term Taylor series are exact to ~1e-14 there.
@@ -65,6 +66,7 @@ def _exp_coefficients(theta_sq: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
     )
 
 
+@geometry_precision
 def so3_exp(w: torch.Tensor) -> torch.Tensor:
     """Rotation matrix of the axis-angle vector ``w`` (Rodrigues' formula).
 
@@ -81,6 +83,7 @@ def so3_exp(w: torch.Tensor) -> torch.Tensor:
     return eye + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
+@geometry_precision
 def so3_log(R: torch.Tensor) -> torch.Tensor:
     """Axis-angle vector of a rotation matrix, the inverse of :func:`so3_exp` for angles in [0, pi].
 
@@ -127,6 +130,7 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
     return torch.where(near_pi[..., None], w_pi, w_mid)
 
 
+@geometry_precision
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     """Exponential map from the tangent vector ``xi = [v, w]`` to a 4x4 rigid transform.
 
@@ -156,6 +160,7 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     return _assemble(R, t)
 
 
+@geometry_precision
 def se3_log(T: torch.Tensor) -> torch.Tensor:
     """Logarithm map of a 4x4 rigid transform, the inverse of :func:`se3_exp`.
 
@@ -190,6 +195,7 @@ def _assemble(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     return torch.cat([torch.cat([R, t[..., None]], dim=-1), bottom], dim=-2)
 
 
+@geometry_precision
 def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     """Inverse of a rigid transform, ``[[R^T, -R^T t], [0, 1]]`` (exact, no general matrix inverse).
 
@@ -204,6 +210,7 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     return _assemble(Rt, -(Rt @ T[..., :3, 3:])[..., 0])
 
 
+@geometry_precision
 def se3_compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     """``A @ B`` for rigid transforms (apply ``B`` first), with broadcasting."""
     check_shape("A", A, ["...", 4, 4])
@@ -211,6 +218,7 @@ def se3_compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return A @ B
 
 
+@geometry_precision
 def relative_pose(g_i: torch.Tensor, g_j: torch.Tensor) -> torch.Tensor:
     """The motion from view i to view j, ``g_ij = g_j @ inv(g_i)`` (DESIGN.md section 2).
 
@@ -224,6 +232,7 @@ def relative_pose(g_i: torch.Tensor, g_j: torch.Tensor) -> torch.Tensor:
     return se3_compose(g_j, se3_inverse(g_i))
 
 
+@geometry_precision
 def se3_adjoint(T: torch.Tensor) -> torch.Tensor:
     """Adjoint of a rigid transform for ``[v, w]`` tangents: ``T exp(xi) T^-1 = exp(Adj(T) xi)``.
 

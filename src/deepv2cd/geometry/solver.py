@@ -23,6 +23,7 @@ from __future__ import annotations
 import torch
 
 from .._checks import check_intrinsics, check_shape
+from ._precision import geometry_precision
 from .camera import MIN_DEPTH, backproject, project, transform_points
 from .se3 import se3_adjoint, se3_exp, se3_inverse
 
@@ -133,6 +134,7 @@ def _damped_solve(H: torch.Tensor, b: torch.Tensor, lambda_ep: float, lambda_lm:
     return torch.where(torch.isfinite(xi), xi, torch.zeros_like(xi)).clamp(-clip, clip)
 
 
+@geometry_precision
 def gauss_newton_step(
     poses: torch.Tensor,
     depth: torch.Tensor,
@@ -214,6 +216,7 @@ def gauss_newton_step(
     return update @ poses
 
 
+@geometry_precision
 def pose_update(
     poses: torch.Tensor,
     depth: torch.Tensor,

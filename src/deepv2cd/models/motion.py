@@ -21,7 +21,16 @@ import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
-from ..geometry import frame_graph, pose_update, relative_pose, reproject, sample, scale_intrinsics, se3_exp
+from ..geometry import (
+    frame_graph,
+    pose_update,
+    relative_pose,
+    reproject,
+    sample,
+    scale_intrinsics,
+    se3_compose,
+    se3_exp,
+)
 from ..geometry.gradients import clip_dangerous_gradients
 from .config import ModelConfig
 from .flow_net import ResidualFlowNet
@@ -149,7 +158,7 @@ class MotionNetwork(nn.Module):
             check_shape("perturbation", perturbation, [B, N, 6])
             keep_key = torch.ones(N, 1, dtype=x.dtype, device=x.device)
             keep_key[0] = 0.0  # the keyframe (the gauge of both modes) stays where it is
-            poses = se3_exp(perturbation.to(x.dtype) * keep_key) @ poses
+            poses = se3_compose(se3_exp(perturbation.to(x.dtype) * keep_key), poses)  # fp32, not autocast's bf16
 
         feats = self.encode(images) if features is None else features
         check_shape("features", feats, [B, N, self.cfg.motion_feature_dim, H // 4, W // 4])

@@ -55,6 +55,9 @@ class TFRMSprop(torch.optim.Optimizer):
                 if not state:
                     state["ms"] = torch.ones_like(p)  # TF's rms slot starts at one
                     state["mom"] = torch.zeros_like(p)
+                elif "ms" not in state:
+                    raise ValueError(f"TFRMSprop: the optimiser state holds {sorted(state)}, not TFRMSprop's "
+                                     "(a checkpoint of another optimiser?); resume with the run's own optimizer")
                 ms, mom = state["ms"], state["mom"]
                 g = p.grad
                 ms.mul_(decay).addcmul_(g, g, value=1.0 - decay)

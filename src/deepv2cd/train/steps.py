@@ -118,11 +118,18 @@ def motion_network_depth(
         # no depth ground truth: the model's own depth, cached or predicted now from the known poses
         missing = [b for b in range(B) if cached[b] is None]
         if missing:
-            with torch.no_grad():
-                idx = torch.tensor(missing, device=device)
-                now = model.depth_only(batch.images[idx], batch.poses[idx], batch.intrinsics[idx],
-                                       precision=precision).depth[0]
-                now = now.depth / model.config.depth_scale
+            # eval mode: this extra pass must not move the batch-norm statistics (no_grad does not
+            # stop them) nor be normalised by the statistics of a sub-batch
+            was_training = model.depth.training
+            model.depth.eval()
+            try:
+                with torch.no_grad():
+                    idx = torch.tensor(missing, device=device)
+                    now = model.depth_only(batch.images[idx], batch.poses[idx], batch.intrinsics[idx],
+                                           precision=precision).depth[0]
+                    now = now.depth / model.config.depth_scale
+            finally:
+                model.depth.train(was_training)
             for k, b in enumerate(missing):
                 cached[b] = now[k]
         return torch.stack(cached), {"cache_used": float(n_cached), "gt_depth_input": 0.0}

@@ -264,7 +264,11 @@ def test_bad_input_gives_one_line_and_leaves_nothing(tmp_path, fake_checkpoint, 
     good = write_frames(tmp_path / "good", 3)
     video = tmp_path / "empty.mp4"
     video.write_bytes(b"")
+    text_video = tmp_path / "notes.mp4"
+    text_video.write_text("a text file, not a video\n")
     cases = [
+        (["--input", str(good), "--intrinsics", "-5,5,5,5"], "fx and fy must be finite and positive"),
+        (["--input", str(text_video)], "notes.mp4: not a readable video ("),
         (["--input", str(tmp_path / "empty")], "no image files"),
         (["--input", str(single)], "only one frame"),
         (["--input", str(mixed)], "009.png: frame size"),

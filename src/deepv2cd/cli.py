@@ -43,9 +43,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# options whose value may start with "-" (negative numbers): argparse would read "-5,5,5,5" as an
+# option of its own and fail with "expected one argument" before the value can be checked
+VALUE_OPTIONS = ("--intrinsics",)
+
+
+def _attach_values(argv: list[str]) -> list[str]:
+    """``["--intrinsics", "-5,5,5,5"]`` -> ``["--intrinsics=-5,5,5,5"]`` (then checked as any value).
+
+    Example:
+        >>> _attach_values(["predict", "--intrinsics", "-5,5,5,5", "--out", "x"])
+        ['predict', '--intrinsics=-5,5,5,5', '--out', 'x']
+    """
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        value = argv[i + 1] if i + 1 < len(argv) else ""
+        if arg in VALUE_OPTIONS and value.startswith("-") and not value.startswith("--"):
+            out.append(f"{arg}={value}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_values(list(sys.argv[1:] if argv is None else argv)))
     if args.command is None:
         parser.print_help()
         return 0

@@ -207,8 +207,8 @@ class ImageFolder:
                     break
         except (OSError, RuntimeError, ValueError, StopIteration) as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
-            if not frames:
-                raise ValueError(f"{self.path}: unreadable video ({first[:200]})") from None
+            if not frames:  # the reader's own first line, whole: it says what it found in the file
+                raise ValueError(f"{self.path}: not a readable video ({first})") from None
             # A truncated recording: keep the frames decoded so far, and say so.
             warnings.warn(f"{self.path}: the video could not be read past frame {len(frames) * step - 1} "
                           f"({first[:120]}); using the {len(frames)} frames before", UserWarning, stacklevel=3)

@@ -1,5 +1,6 @@
 """The training loop: stages learn, runs resume exactly, bad steps never reach the weights."""
 
+import json
 import os
 import signal
 import subprocess
@@ -74,12 +75,27 @@ def test_killed_run_resumes_to_the_same_weights(tmp_path, make_config):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not (out / "model.safetensors").exists()
-    subprocess.run(cmd + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True)
+    resumed = subprocess.run(cmd + ["--out", str(out), "--resume"], check=True, env=env, capture_output=True,
+                             text=True)
+    assert "resuming from step" in resumed.stderr
 
     a, b = _weights(tmp_path / "full" / "model"), _weights(out / "model")
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k
+    # the last training state, written after the resume: every tensor (weights, random state) and
+    # every random state of the JSON part equal, byte for byte
+    full_state, killed_state = (p / "checkpoints" / (p / "checkpoints" / "latest").read_text().strip()
+                                for p in (tmp_path / "full", out))
+    assert full_state.name == killed_state.name
+    ta, tb = load_file(f"{full_state}.safetensors"), load_file(f"{killed_state}.safetensors")
+    assert ta.keys() == tb.keys() and "rng.torch" in ta
+    for k in ta:
+        assert torch.equal(ta[k], tb[k]), k
+    ja, jb = (json.loads(Path(f"{p}.json").read_text()) for p in (full_state, killed_state))
+    assert ja["random"] == jb["random"]
+    for key in ("stage", "step_in_stage", "global_step", "cache_index", "skipped_steps"):
+        assert ja["info"][key] == jb["info"][key], key
 
 
 def test_nan_loss_is_skipped_and_weights_unchanged(tmp_path, make_config, monkeypatch):

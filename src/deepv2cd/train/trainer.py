@@ -10,6 +10,7 @@ therefore ends with the same weights as one that was never interrupted (on CPU w
 from __future__ import annotations
 
 import json
+import random
 import signal
 import sys
 import time
@@ -19,6 +20,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
@@ -168,7 +170,11 @@ class Trainer:
             torch.set_num_threads(config.threads)
         if config.deterministic:
             torch.use_deterministic_algorithms(True, warn_only=True)
+        # every generator a library might draw from starts from the run's seed (a resumed run then
+        # restores them from its checkpoint)
         torch.manual_seed(config.seed)
+        np.random.seed(config.seed % 2**32)
+        random.seed(config.seed)
         if self.info.is_main:
             prepare_out_dir(self.paths.out, config, resume)
         D.barrier(self.info)
@@ -242,6 +248,8 @@ class Trainer:
             elapsed_before = meta.get("elapsed_s", 0.0)
             self.history = meta.get("history", [])
             self.skipped_steps = meta.get("skipped_steps", 0)
+            if self.info.is_main:
+                print(f"resuming from step {global_step} ({resumed_state.name})", file=sys.stderr, flush=True)
         elif self.info.is_main:
             atomic_write_text(self.paths.run_file, json.dumps({"config": self.config.to_dict(),
                                                                "command": self.command}, indent=1))
@@ -279,8 +287,11 @@ class Trainer:
             self.cache.index = dict(info.get("cache_index", {}))
             self.cache.prune()
         batches = _StepBatches(sampler, stage.batch_size, first, stage.steps)
+        # the loader's own generator: creating its iterator draws a base seed, which from the global
+        # generator would put a resumed run's random state a draw ahead of an uninterrupted one
+        loader_gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, first, self.info.rank, 0, 3))
         loader = DataLoader(_StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
-                            collate_fn=collate, num_workers=self.config.num_workers)
+                            collate_fn=collate, num_workers=self.config.num_workers, generator=loader_gen)
         self.net.train()
         bar = None
         if self.info.is_main and self.show_progress:

@@ -14,6 +14,68 @@ from collections.abc import Iterator
 from pathlib import Path
 
 
+def _start_time(pid: int) -> str:
+    """The process's start time in clock ticks since boot (Linux), "0" where it cannot be read.
+
+    With the pid it names one process: a pid reused by a later process has another start time.
+    """
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return "0"
+
+
+def _owner_tag() -> str:
+    return f"{os.getpid()}-{_start_time(os.getpid())}"
+
+
+def _owner_alive(tag: str) -> bool:
+    """Whether the process that wrote ``tag`` (``pid-starttime``) still runs (unknown tags: yes)."""
+    try:
+        pid_text, start = tag.split("-", 1)
+        pid = int(pid_text)
+    except ValueError:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: it exists
+        pass
+    return start == "0" or _start_time(pid) in (start, "0")
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Delete the temporary folders of :func:`atomic_directory` for ``path`` whose process is gone.
+
+    A run killed with SIGKILL cannot clean up after itself; the next run on the same output does it.
+    Folders of a process that still runs are never touched.
+
+    Returns:
+        The folders removed.
+    """
+    path = Path(path)
+    prefix = f".{path.name}."
+    removed = []
+    if not path.parent.is_dir():
+        return removed
+    for entry in path.parent.iterdir():
+        if not entry.name.startswith(prefix) or not entry.is_dir():
+            continue
+        rest = entry.name[len(prefix):]
+        if rest == "old":
+            if path.exists():  # a replace killed between its two renames: the new folder is complete
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry)
+            continue
+        tag = rest.split(".", 1)[0]
+        if "-" in tag and not _owner_alive(tag):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -69,7 +131,9 @@ def atomic_directory(path: str | os.PathLike, overwrite: bool = False) -> Iterat
     """Build a whole output folder under a temporary name and move it into place at the end.
 
     If the body raises, the temporary folder is deleted and nothing appears at ``path``, so a
-    failed run never leaves a folder that looks complete.
+    failed run never leaves a folder that looks complete. The temporary name carries the process's
+    id and start time; the temporary folders of killed runs (SIGKILL leaves no chance to clean up)
+    are deleted when a later run starts on the same ``path`` (:func:`remove_stale_temporaries`).
 
     Args:
         path: the final folder.
@@ -82,7 +146,8 @@ def atomic_directory(path: str | os.PathLike, overwrite: bool = False) -> Iterat
     if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
         raise FileExistsError(f"{path}: output folder exists and is not empty (choose another --out)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    remove_stale_temporaries(path)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{_owner_tag()}.", dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp creates 0700 folders
     try:
         yield tmp

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -150,7 +151,7 @@ def test_video_frames_fps_middle_keyframe_and_step(tmp_path):
 def test_bad_videos(tmp_path):
     empty = tmp_path / "empty.mp4"
     empty.write_bytes(b"")
-    with pytest.raises(ValueError, match=r"empty\.mp4: (unreadable video|the video has no frames)"):
+    with pytest.raises(ValueError, match=r"empty\.mp4: (not a readable video|the video has no frames)"):
         ImageFolder(empty)
     one = tmp_path / "one.mp4"
     _write_video(one, [_frame(0, 48, 64)])
@@ -169,3 +170,29 @@ def test_real_clips_load_with_their_intrinsics():
         expected = [float(x) for x in (REAL / name / "intrinsics.txt").read_text().split()]
         assert len(f) == n and f.size == size and f.keyframe == 0
         assert torch.allclose(f.intrinsics.double(), torch.tensor(expected, dtype=torch.float64), atol=1e-4)
+
+
+def test_other_aspect_ratios_warn_and_crop_on_request(tmp_path):
+    from deepv2cd.data.folder import _resize
+
+    folder = tmp_path / "four_three"
+    folder.mkdir()
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (120, 160, 3)).astype(np.uint8) for _ in range(3)]
+    for i, f in enumerate(frames):
+        Image.fromarray(f).save(folder / f"{i:03d}.png")
+    (folder / "intrinsics.txt").write_text("100 100 79.5 59.5")
+
+    with pytest.warns(UserWarning, match=r"160x120 \(aspect 1.33\).*40x24 \(aspect 1.67\): stretched"):
+        stretched = ImageFolder(folder, size=(24, 40))
+    assert stretched.crop_box is None
+    with pytest.warns(UserWarning, match="cropped to the centre 160x96 first"):
+        cropped = ImageFolder(folder, size=(24, 40), crop=True)
+    assert cropped.crop_box == (12, 0, 96, 160)
+    # the centre rows, resized; intrinsics cropped (cy - 12) then scaled by 1/4
+    assert np.array_equal(cropped.frames[1], _resize(frames[1][12:108], (24, 40)))
+    assert torch.allclose(cropped.intrinsics, torch.tensor([25.0, 25.0, 19.5, 11.5]))
+    # a matching aspect ratio says nothing
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ImageFolder(folder, size=(30, 40))

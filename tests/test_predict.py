@@ -413,3 +413,17 @@ def test_synthdrive_pose_file_and_point_cloud(tmp_path, tiny_checkpoint):
     ply = read_ply(kf / "points.ply")
     assert ply["x"].size == count
     assert np.allclose(np.stack([ply["x"], ply["y"], ply["z"]], 1), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_a_stretched_aspect_ratio_is_a_recorded_warning_and_crop_avoids_it(tmp_path, fake_checkpoint, capsys):
+    inp = write_frames(tmp_path / "tall", 3, size=(60, 40))  # 2:3 frames, a 5:3 model
+    model = FakeModel()
+    for extra, expected in (([], "stretched to it; --crop"), (["--crop"], "cropped to the centre 40x24 first")):
+        out = tmp_path / f"out{len(extra)}"
+        rc = main(["predict", "--checkpoint", fake_checkpoint(model), "--input", str(inp), "--out", str(out),
+                   "--no-progress", *extra])
+        assert rc == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert any(expected in w for w in summary["warnings"]), summary["warnings"]
+        assert expected in capsys.readouterr().err
+        assert summary["input"]["crop"] == ([18, 0, 24, 40] if extra else None)

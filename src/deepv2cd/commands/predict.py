@@ -58,6 +58,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the X%% most certain pixels in the point clouds (by sigma, else entropy)")
     p.add_argument("--ascii-ply", action="store_true", help="write ASCII PLY files (default: binary)")
     p.add_argument("--every", type=int, default=1, help="use every k-th input frame (default: 1)")
+    p.add_argument("--crop", action="store_true",
+                   help="centre-crop frames to the model's aspect ratio (intrinsics adjusted) instead of stretching")
     p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames")
     p.add_argument("--batch-size", type=int, default=1, help="windows per model call (default: 1)")
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (default: cuda when available)")
@@ -129,7 +131,7 @@ def load_input(args, size: tuple[int, int]):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         folder = ImageFolder(args.input, intrinsics=args.intrinsics, size=size, step=args.every,
-                             max_frames=args.max_frames)
+                             max_frames=args.max_frames, crop=getattr(args, "crop", False))
     notes = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
@@ -201,7 +203,8 @@ def run(args) -> int:
                       "frames": total, "size": list(folder.size), "original_size": list(folder.original_size),
                       "intrinsics": [round(v, 4) for v in folder.intrinsics.tolist()],
                       "intrinsics_source": folder.intrinsics_source, "fps": folder.fps,
-                      "names": list(folder.names), "every": args.every},
+                      "names": list(folder.names), "every": args.every,
+                      "crop": list(folder.crop_box) if folder.crop_box else None},
             "model": model_summary(model, str(checkpoint), True),
             "options": {"frames": frames, "keyframe": keyframe,
                         "stride": "one clip" if len(windows) == 1 else (args.stride or max(1, frames // 2)),

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..geometry import resize_intrinsics
+from ..geometry import crop_intrinsics, resize_intrinsics
 from .clip import Clip
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -38,6 +38,26 @@ GUESS_FOCAL_FACTOR = 1.2
 def _natural_key(name: str):
     # "frame2.png" before "frame10.png": digit runs compare as numbers, the rest as text.
     return [(0, int(part), "") if part.isdigit() else (1, 0, part) for part in re.split(r"(\d+)", name)]
+
+
+# aspect ratios (W / H) further apart than this factor are worth a warning
+ASPECT_TOLERANCE = 1.15
+
+
+def centre_crop_box(size: tuple[int, int], target: tuple[int, int]) -> tuple[int, int, int, int]:
+    """``(top, left, height, width)`` of the largest centred crop of ``size`` with ``target``'s aspect.
+
+    Example:
+        >>> centre_crop_box((480, 640), (192, 1088))   # 4:3 frames, a 17:3 model
+        (183, 0, 113, 640)
+    """
+    h0, w0 = size
+    aspect = target[1] / target[0]
+    if w0 / h0 > aspect:  # too wide: keep the full height
+        w = max(1, round(h0 * aspect))
+        return 0, (w0 - w) // 2, h0, w
+    h = max(1, round(w0 / aspect))
+    return (h0 - h) // 2, 0, h, w0
 
 
 def parse_intrinsics(text: str, source: str) -> list[float]:
@@ -126,7 +146,8 @@ class ImageFolder:
     """
 
     def __init__(self, path: str | os.PathLike, intrinsics=None, keyframe: int | None = None,
-                 size: tuple[int, int] | None = None, step: int = 1, max_frames: int | None = None) -> None:
+                 size: tuple[int, int] | None = None, step: int = 1, max_frames: int | None = None,
+                 crop: bool = False) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such folder or video file")
@@ -140,6 +161,8 @@ class ImageFolder:
         size = None if size is None else (int(size[0]), int(size[1]))
         # Frames are resized as they are read, so a long video never holds its full-size frames at once.
         self._size = size
+        self._crop = bool(crop) and size is not None
+        self.crop_box: tuple[int, int, int, int] | None = None  # (top, left, height, width) of the crop
         self.original_size: tuple[int, int] = (0, 0)
         if self.is_video:
             frames, self.names, self.fps = self._read_video(step, max_frames)
@@ -149,8 +172,12 @@ class ImageFolder:
         h0, w0 = self.original_size
         K, self.intrinsics_source = self._find_intrinsics(intrinsics, h0, w0)
         K = torch.tensor(K, dtype=torch.float32)
+        if self.crop_box is not None:
+            top, left, h0, w0 = self.crop_box
+            K = crop_intrinsics(K, top, left)
         if size is not None:
             K = resize_intrinsics(K, (h0, w0), size)
+            self._warn_aspect(size)
         self.frames = np.stack(frames)
         self.intrinsics = K
         n = len(self.names)
@@ -165,7 +192,23 @@ class ImageFolder:
     def _keep(self, frame: np.ndarray) -> np.ndarray:
         if self.original_size == (0, 0):
             self.original_size = (frame.shape[0], frame.shape[1])
+            if self._crop:
+                self.crop_box = centre_crop_box(self.original_size, self._size)
+        if self.crop_box is not None:
+            top, left, h, w = self.crop_box
+            frame = frame[top:top + h, left:left + w]
         return frame if self._size is None else _resize(frame, self._size)
+
+    def _warn_aspect(self, size: tuple[int, int]) -> None:
+        """Say when the frames' aspect ratio differs from the model's by more than 15 %, and what is done."""
+        h0, w0 = self.original_size
+        ratio = (w0 / h0) / (size[1] / size[0])
+        if abs(np.log(ratio)) <= np.log(ASPECT_TOLERANCE):
+            return
+        what = (f"cropped to the centre {self.crop_box[3]}x{self.crop_box[2]} first (--crop)" if self.crop_box
+                else "stretched to it; --crop takes the centre of each frame instead")
+        warnings.warn(f"{self.path}: frames are {w0}x{h0} (aspect {w0 / h0:.2f}) and the model's input "
+                      f"{size[1]}x{size[0]} (aspect {size[1] / size[0]:.2f}): {what}", UserWarning, stacklevel=3)
 
     def _read_folder(self, step: int, max_frames: int | None) -> tuple[list[np.ndarray], list[str]]:
         files = sorted((p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import torch
 
 from .geometry import se3_inverse, warp
+from .io.poses import camera_motion  # noqa: F401  (public here too, as before)
 
 
 @dataclass(frozen=True)
@@ -257,32 +258,6 @@ def photometric_error(images: torch.Tensor, depth: torch.Tensor, poses: torch.Te
         sums["constant_depth"] += err(warped_flat)
         sums["valid_fraction"] += float(m.float().mean())
     return {k: v / max(n - 1, 1) for k, v in sums.items()}
-
-
-def camera_motion(poses: torch.Tensor, keyframe: int) -> list[dict[str, float]]:
-    """Each neighbour's motion relative to the keyframe: where its camera centre lies, how it turned.
-
-    Args:
-        poses: ``[n, 4, 4]`` world-to-camera; keyframe: the keyframe's position.
-
-    Returns:
-        Per neighbour (time order): ``frame`` (position), ``distance`` (metres), ``axial`` = |c_z| / |c|
-        for the camera centre ``c`` in the keyframe's coordinates (1: straight along the optical
-        axis), and ``rotation_deg``.
-    """
-    g = poses.double()
-    rel = g @ se3_inverse(g[keyframe])[None]
-    out = []
-    for j in range(g.shape[0]):
-        if j == keyframe:
-            continue
-        R, t = rel[j, :3, :3], rel[j, :3, 3]
-        c = -R.T @ t
-        dist = float(c.norm())
-        cos = float(((torch.trace(R) - 1) / 2).clamp(-1, 1))
-        out.append({"frame": j, "distance": dist, "axial": float(c[2].abs()) / dist if dist > 0 else 0.0,
-                    "rotation_deg": float(torch.rad2deg(torch.arccos(torch.tensor(cos))))})
-    return out
 
 
 def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: Sequence[Window],

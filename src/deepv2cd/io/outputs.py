@@ -33,7 +33,7 @@ from .. import viz
 from ..utils.atomic import atomic_path, atomic_write_text
 from .depth import save_depth_png, save_npy
 from .ply import point_cloud, save_ply
-from .poses import rigid_inverse, save_poses_kitti, save_poses_tum
+from .poses import camera_motion, rigid_inverse, save_poses_kitti, save_poses_tum
 
 
 def keyframe_dirname(frame: int) -> str:
@@ -58,8 +58,6 @@ def write_keyframe(out_dir: str | os.PathLike, result, intrinsics: torch.Tensor,
         ``{"frame", "name", "dir", "window", "window_names", "files": {kind: relative path},
         "stats": {...}}``.
     """
-    from ..predict import camera_motion
-
     w = result.window
     rel = keyframe_dirname(w.keyframe)
     folder = Path(out_dir) / rel

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from ..geometry import se3_inverse
 from ..utils.atomic import atomic_write_text
 
 
@@ -148,3 +149,29 @@ def read_poses_tum(path: str | os.PathLike) -> tuple[np.ndarray, torch.Tensor]:
         c2w.append(T)
     c2w_arr = np.asarray(c2w).reshape(-1, 4, 4)
     return np.asarray(stamps), torch.from_numpy(rigid_inverse(c2w_arr))
+
+
+def camera_motion(poses: torch.Tensor, keyframe: int) -> list[dict[str, float]]:
+    """Each neighbour's motion relative to the keyframe: where its camera centre lies, how it turned.
+
+    Args:
+        poses: ``[n, 4, 4]`` world-to-camera; keyframe: the keyframe's position.
+
+    Returns:
+        Per neighbour (time order): ``frame`` (position), ``distance`` (metres), ``axial`` = |c_z| / |c|
+        for the camera centre ``c`` in the keyframe's coordinates (1: straight along the optical
+        axis), and ``rotation_deg``.
+    """
+    g = poses.double()
+    rel = g @ se3_inverse(g[keyframe])[None]
+    out = []
+    for j in range(g.shape[0]):
+        if j == keyframe:
+            continue
+        R, t = rel[j, :3, :3], rel[j, :3, 3]
+        c = -R.T @ t
+        dist = float(c.norm())
+        cos = float(((torch.trace(R) - 1) / 2).clamp(-1, 1))
+        out.append({"frame": j, "distance": dist, "axial": float(c[2].abs()) / dist if dist > 0 else 0.0,
+                    "rotation_deg": float(torch.rad2deg(torch.arccos(torch.tensor(cos))))})
+    return out

@@ -19,8 +19,8 @@ from deepv2cd.train.augment import flip_clip
 from deepv2cd.train.cache import PredictionCache, store_predictions
 from deepv2cd.train.config import StageConfig, TrainConfig
 from deepv2cd.train.optim import TFRMSprop, l2_weight_terms
+from deepv2cd.train.schedule import learning_rate_factor
 from deepv2cd.train.steps import gt_depth_probability, joint_step, motion_network_depth
-from deepv2cd.train.trainer import learning_rate_factor
 
 SIZE = (32, 64)
 

@@ -28,69 +28,16 @@ from ..data.clip import collate
 from ..data.registry import DataRequest, build_dataset
 from ..utils.atomic import atomic_write_text
 from . import distributed as D
-from .augment import augment_clip
+from .batches import StepBatches, StepClips, mix_seed
 from .cache import PredictionCache, store_predictions
 from .config import StageConfig, TrainConfig
 from .optim import TFRMSprop
+from .schedule import learning_rate_factor, motion_norm_parameters, set_motion_norm_mode
 from .state import latest_state, load_training_state, save_training_state
 from .steps import joint_step, motion_step
 from .validate import validate
 
 RUN_FILE = "run.json"
-
-
-class _StepClips(Dataset):
-    """Yields augmented clips for ``(index, step, slot)`` requests: augmentation seeded per request."""
-
-    def __init__(self, dataset: Dataset, config: TrainConfig, stage_index: int, rank: int):
-        self.dataset = dataset
-        self.config = config
-        self.stage_index = stage_index
-        self.rank = rank
-
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    def __getitem__(self, request: tuple[int, int, int]):
-        index, step, slot = request
-        gen = torch.Generator().manual_seed(_mix(self.config.seed, self.stage_index, step, self.rank, slot, 1))
-        return augment_clip(self.dataset[index], self.config.augment, gen)
-
-
-class _StepBatches:
-    """Batches of ``(index, step, slot)`` for steps ``start..stop`` of a stage, epoch by epoch."""
-
-    def __init__(self, sampler: DistributedSampler, batch_size: int, start: int, stop: int):
-        self.sampler = sampler
-        self.batch_size = batch_size
-        self.start, self.stop = start, stop
-        self.per_epoch = len(sampler) // batch_size
-        if self.per_epoch == 0:
-            raise ValueError(f"the training split has {len(sampler)} clips per process, fewer than batch_size "
-                             f"{batch_size}")
-
-    def __len__(self) -> int:
-        return self.stop - self.start
-
-    def __iter__(self):
-        epoch, order = None, None
-        for step in range(self.start, self.stop):
-            e = step // self.per_epoch
-            if e != epoch:
-                epoch = e
-                self.sampler.set_epoch(e)
-                order = list(self.sampler)
-            pos = (step % self.per_epoch) * self.batch_size
-            yield [(order[pos + k], step, k) for k in range(self.batch_size)]
-
-
-def _mix(*values: int) -> int:
-    """A 63-bit seed from several integers (splitmix-style), stable across runs and platforms."""
-    h = 0x9E3779B97F4A7C15
-    for v in values:
-        h ^= (int(v) + 0x9E3779B97F4A7C15 + (h << 6) + (h >> 2)) & 0xFFFFFFFFFFFFFFFF
-        h = (h * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
-    return h & 0x7FFFFFFFFFFFFFFF
 
 
 @dataclass
@@ -286,11 +233,11 @@ class Trainer:
             info = load_training_state(resumed_state, self.model, opts)
             self.cache.index = dict(info.get("cache_index", {}))
             self.cache.prune()
-        batches = _StepBatches(sampler, stage.batch_size, first, stage.steps)
+        batches = StepBatches(sampler, stage.batch_size, first, stage.steps)
         # the loader's own generator: creating its iterator draws a base seed, which from the global
         # generator would put a resumed run's random state a draw ahead of an uninterrupted one
-        loader_gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, first, self.info.rank, 0, 3))
-        loader = DataLoader(_StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
+        loader_gen = torch.Generator().manual_seed(mix_seed(self.config.seed, s_index, first, self.info.rank, 0, 3))
+        loader = DataLoader(StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
                             collate_fn=collate, num_workers=self.config.num_workers, generator=loader_gen)
         self.net.train()
         bar = None
@@ -304,7 +251,7 @@ class Trainer:
             batch = batch.to(self.info.device)
             set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)  # validation resets modes
             self._set_lr(opts, stage, step)
-            gen = torch.Generator().manual_seed(_mix(self.config.seed, s_index, step, self.info.rank, 0, 2))
+            gen = torch.Generator().manual_seed(mix_seed(self.config.seed, s_index, step, self.info.rank, 0, 2))
             self.model.zero_grad(set_to_none=True)  # every parameter, also those no optimiser holds
             if stage.kind == "motion":
                 run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen,
@@ -434,40 +381,6 @@ class Trainer:
         }
         self.model.save(self.paths.model, record=record)
         return self.paths.model
-
-
-def learning_rate_factor(stage: StageConfig, step_in_stage: int) -> float:
-    """The stage's step schedule: ``lr_decay^(t // lr_decay_every)``, or ``lr_decay`` after ``lr_decay_at``.
-
-    Example:
-        >>> from deepv2cd.train.config import StageConfig
-        >>> [learning_rate_factor(StageConfig(lr_decay=0.5, lr_decay_every=5000), t) for t in (0, 4999, 5000, 10000)]
-        [1.0, 1.0, 0.5, 0.25]
-        >>> [learning_rate_factor(StageConfig(steps=100), t) for t in (79, 80)]
-        [1.0, 0.2]
-    """
-    if stage.lr_decay_every > 0:
-        return stage.lr_decay ** (step_in_stage // stage.lr_decay_every)
-    return stage.lr_decay if step_in_stage >= stage.lr_decay_at * stage.steps else 1.0
-
-
-def _norms(module: torch.nn.Module):
-    from ..models.layers import ShiftBatchNorm
-
-    return [m for m in module.modules() if isinstance(m, (torch.nn.modules.batchnorm._BatchNorm, ShiftBatchNorm))]
-
-
-def motion_norm_parameters(motion: torch.nn.Module) -> list[torch.nn.Parameter]:
-    """The batch-norm parameters of the motion network (its encoder's shifts or scales and shifts)."""
-    return [p for m in _norms(motion) for p in m.parameters(recurse=False)]
-
-
-def set_motion_norm_mode(motion: torch.nn.Module, frozen: bool) -> None:
-    """Frozen: the motion network's batch norms use their running statistics (eval mode) while the
-    rest of the model trains (DeepV2D's ``bn_is_training=False`` after stage 1); else they follow
-    the module's mode."""
-    for m in _norms(motion):
-        m.train(motion.training and not frozen)
 
 
 class EntryPoints(torch.nn.Module):

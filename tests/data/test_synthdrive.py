@@ -10,7 +10,8 @@ from deepv2cd.data import SynthDrive, collate
 from deepv2cd.data.synthdrive import SPLITS, TEST_CLIPS, TEST_SEED, render_clip
 from deepv2cd.data.synthdrive.noise import band, fbm2, pulse
 from deepv2cd.data.synthdrive.render import intrinsics_for, render_frame
-from deepv2cd.data.synthdrive.scene import BUILDING, camera_pose, sample_scene
+from deepv2cd.data.synthdrive.scene import BUILDING, camera_pose
+from deepv2cd.data.synthdrive.scene_sampling import sample_scene
 from deepv2cd.geometry import backproject, relative_pose, reproject, transform_points, warp
 
 SIZE = (64, 192)

@@ -18,7 +18,8 @@ from .dataset import (
     rendered_to_clip,
 )
 from .render import RenderedClip, intrinsics_for, render_clip
-from .scene import Scene, sample_scene
+from .scene import Scene
+from .scene_sampling import sample_scene
 
 __all__ = [
     "SynthDrive", "rendered_to_clip", "RenderedClip", "render_clip", "intrinsics_for", "Scene", "sample_scene",

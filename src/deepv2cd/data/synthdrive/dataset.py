@@ -16,7 +16,8 @@ from torch.utils.data import Dataset
 
 from ..clip import Clip
 from .render import RenderedClip, render_clip
-from .scene import DEFAULT_SPEED, Scene, sample_scene
+from .scene import Scene
+from .scene_sampling import DEFAULT_SPEED, sample_scene
 
 TRAIN_SEED = 1
 TRAIN_CLIPS = 20000

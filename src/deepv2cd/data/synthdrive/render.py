@@ -2,7 +2,7 @@
 
 Example:
     >>> import numpy as np
-    >>> from deepv2cd.data.synthdrive.scene import sample_scene
+    >>> from deepv2cd.data.synthdrive import sample_scene
     >>> clip = render_clip(sample_scene(np.random.default_rng(0)), (32, 96), np.random.default_rng(1))
     >>> clip.images.shape, clip.depth.shape
     ((5, 32, 96, 3), (5, 32, 96))
@@ -186,7 +186,7 @@ def render_clip(scene: Scene, size: tuple[int, int], rng: np.random.Generator,
     """Render every frame of ``scene`` at ``size = (H, W)``.
 
     Args:
-        scene: from :func:`~.scene.sample_scene`.
+        scene: from :func:`~.scene_sampling.sample_scene`.
         size: ``(H, W)``.
         rng: sensor noise.
         lidar_frames: temporal indices that get a simulated lidar scan (default: the keyframe).

@@ -427,3 +427,19 @@ def test_a_stretched_aspect_ratio_is_a_recorded_warning_and_crop_avoids_it(tmp_p
         assert any(expected in w for w in summary["warnings"]), summary["warnings"]
         assert expected in capsys.readouterr().err
         assert summary["input"]["crop"] == ([18, 0, 24, 40] if extra else None)
+
+
+def test_the_trajectory_is_in_time_order_with_a_middle_keyframe(tmp_path, fake_checkpoint):
+    inp = write_frames(tmp_path / "clip", 5)
+    truth = trajectory(5)
+    out = tmp_path / "out"
+    rc = main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=truth)), "--input", str(inp),
+               "--out", str(out), "--keyframe", "2", "--no-progress"])
+    assert rc == 0
+    lines = [line.split() for line in (out / "trajectory_frames.txt").read_text().splitlines()[1:]]
+    assert [int(index) for _, index, _ in lines] == [0, 1, 2, 3, 4]  # time order, not keyframe first
+    kitti = np.loadtxt(out / "trajectory_kitti.txt").reshape(-1, 3, 4)
+    assert np.allclose(kitti[0], np.eye(4)[:3], atol=1e-6)  # the first frame, not the keyframe, at the origin
+    # the camera moves forward along the path in time order: centres' z grows
+    centres_z = [-(p[:, :3].T @ p[:, 3])[2] for p in kitti]
+    assert all(b > a for a, b in zip(centres_z, centres_z[1:])) or all(b < a for a, b in zip(centres_z, centres_z[1:]))

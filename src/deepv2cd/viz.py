@@ -60,6 +60,30 @@ def colorize(values, cmap: str = "magma", vmin: float | None = None, vmax: float
     return rgb
 
 
+def colour_bar_label(label: str, values, valid=None, vmax: float | None = None, percentile: float = 95.0) -> str:
+    """The colour bar's label, saying where the display range clips the values.
+
+    With no ``vmax`` the bar ends at the ``percentile`` of the values; when values lie above it the
+    label says so and gives the true maximum, e.g. ``"depth [m] (clipped at p95 = 50; max 80)"``.
+
+    Example:
+        >>> colour_bar_label("depth [m]", np.array([[1.0, 2.0, 3.0, 100.0]]), percentile=50)
+        'depth [m] (clipped at p50 = 2.5; max 100)'
+        >>> colour_bar_label("depth [m]", np.array([[1.0, 2.0]]), vmax=5.0)
+        'depth [m]'
+    """
+    arr = _to_numpy(values)
+    mask = np.isfinite(arr) if valid is None else np.isfinite(arr) & np.asarray(valid, dtype=bool)
+    if not mask.any():
+        return label
+    top = float(arr[mask].max())
+    hi = value_range(arr, valid, percentile)[1] if vmax is None else float(vmax)
+    if top <= hi * (1 + 1e-6):
+        return label
+    where = f"p{percentile:g} = {hi:.3g}" if vmax is None else f"{hi:.3g}"
+    return f"{label} (clipped at {where}; max {top:.3g})"
+
+
 def save_colormap_png(path: str | os.PathLike, values, label: str, cmap: str = "magma",
                       vmin: float | None = None, vmax: float | None = None, valid=None,
                       title: str | None = None) -> None:
@@ -87,10 +111,13 @@ def save_colormap_png(path: str | os.PathLike, values, label: str, cmap: str = "
     im = ax.imshow(shown, cmap=cmap, vmin=lo, vmax=hi, interpolation="nearest")
     ax.set_axis_off()
     if title:
-        ax.set_title(title, fontsize=9)
-    bar = fig.colorbar(im, ax=ax, orientation="horizontal", fraction=0.08, pad=0.04)
-    bar.set_label(label, fontsize=8)
-    bar.ax.tick_params(labelsize=7)
+        ax.set_title(title, fontsize=12)
+    text = colour_bar_label(label, arr, valid, vmax)
+    bar = fig.colorbar(im, ax=ax, orientation="horizontal", fraction=0.08, pad=0.04,
+                       extend="max" if text != label else "neither")
+    # large enough to stay legible in the page's thumbnails (the figure is shown at about 40 %)
+    bar.set_label(text, fontsize=12)
+    bar.ax.tick_params(labelsize=11)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)

@@ -21,3 +21,13 @@ def test_a_clipped_colour_bar_says_so_with_the_true_maximum(tmp_path):
     assert colour_bar_label("depth [m]", depth, valid=valid).endswith("max 20)")
     save_colormap_png(tmp_path / "d.png", depth, "depth [m]")
     assert (tmp_path / "d.png").stat().st_size > 1000
+
+
+def test_colour_bar_labels_stay_legible_in_the_page_thumbnails():
+    from deepv2cd import viz
+    from deepv2cd.io.page import Section
+
+    shown = Section.__dataclass_fields__["width"].default  # px, the page's image width
+    assert viz.displayed_text_px(viz.BAR_LABEL_PT, shown) >= 9.0
+    assert viz.displayed_text_px(viz.BAR_TICK_PT, shown) >= 9.0
+    assert viz.displayed_text_px(8, shown) < 9.0  # the former 8 pt labels were about 7 px high

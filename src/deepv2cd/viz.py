@@ -60,6 +60,19 @@ def colorize(values, cmap: str = "magma", vmin: float | None = None, vmax: float
     return rgb
 
 
+# colour-map figures: 8 inches at 120 dpi (960 px), shown at about 520 px in index.html; labels at
+# these sizes stay about 10 px high in the thumbnails (the test checks the arithmetic)
+FIGURE_WIDTH_IN = 8.0
+FIGURE_DPI = 120
+BAR_LABEL_PT = 12
+BAR_TICK_PT = 11
+
+
+def displayed_text_px(points: float, shown_width_px: float) -> float:
+    """Height in screen pixels of ``points``-sized text of a colour-map figure shown ``shown_width_px`` wide."""
+    return points * FIGURE_DPI / 72.0 * shown_width_px / (FIGURE_WIDTH_IN * FIGURE_DPI)
+
+
 def colour_bar_label(label: str, values, valid=None, vmax: float | None = None, percentile: float = 95.0) -> str:
     """The colour bar's label, saying where the display range clips the values.
 
@@ -105,9 +118,9 @@ def save_colormap_png(path: str | os.PathLike, values, label: str, cmap: str = "
     hi = hi if vmax is None else vmax
     shown = np.ma.masked_where(~np.isfinite(arr) if valid is None else ~np.asarray(valid, bool), arr)
     h, w = arr.shape
-    fig_w = 8.0
+    fig_w = FIGURE_WIDTH_IN
     fig_h = max(1.6, fig_w * h / w + 0.9)
-    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=120)
+    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=FIGURE_DPI)
     im = ax.imshow(shown, cmap=cmap, vmin=lo, vmax=hi, interpolation="nearest")
     ax.set_axis_off()
     if title:
@@ -116,8 +129,8 @@ def save_colormap_png(path: str | os.PathLike, values, label: str, cmap: str = "
     bar = fig.colorbar(im, ax=ax, orientation="horizontal", fraction=0.08, pad=0.04,
                        extend="max" if text != label else "neither")
     # large enough to stay legible in the page's thumbnails (the figure is shown at about 40 %)
-    bar.set_label(text, fontsize=12)
-    bar.ax.tick_params(labelsize=11)
+    bar.set_label(text, fontsize=BAR_LABEL_PT)
+    bar.ax.tick_params(labelsize=BAR_TICK_PT)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, bbox_inches="tight")
     plt.close(fig)

@@ -25,7 +25,7 @@ import numpy as np
 
 from .synthdrive.render import RenderedClip
 from .synthdrive.textures import CLASSES
-from .vkitti2 import (
+from .vkitti2_files import (
     BBOX_HEADER,
     COLORS_HEADER,
     EXTRINSIC_HEADER,

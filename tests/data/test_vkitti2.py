@@ -11,7 +11,8 @@ from PIL import Image
 from deepv2cd.cli import main
 from deepv2cd.data import VKITTI2, SynthDrive
 from deepv2cd.data.registry import DataRequest, build_dataset
-from deepv2cd.data.vkitti2 import BBOX_HEADER, EXTRINSIC_HEADER, INTRINSIC_HEADER, cover, split_of, window
+from deepv2cd.data.vkitti2 import cover, split_of, window
+from deepv2cd.data.vkitti2_files import BBOX_HEADER, EXTRINSIC_HEADER, INTRINSIC_HEADER
 from deepv2cd.geometry import crop_intrinsics, resize_intrinsics
 
 SIZE = (48, 160)

@@ -32,18 +32,7 @@ from torch.utils.data import Dataset
 
 from ..geometry import crop_intrinsics, resize_intrinsics
 from .clip import Clip
-from .vkitti2_files import (  # noqa: F401  (the file readers are public here too)
-    BBOX_HEADER,
-    COLORS_HEADER,
-    EXTRINSIC_HEADER,
-    INFO_HEADER,
-    INTRINSIC_HEADER,
-    LIDAR_SCALE,
-    SKY_CM,
-    STEREO_BASELINE,
-    _open,
-    _read_camera_rows,
-    _read_table,
+from .vkitti2_files import (
     _resize_nearest,
     cover,
     read_depth,

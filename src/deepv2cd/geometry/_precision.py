@@ -30,3 +30,8 @@ def geometry_precision(fn):
             return fn(*args, **kwargs)
 
     return wrapper
+
+
+def geometry_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The dtype geometry runs in next to features of ``dtype``: fp32 for bf16/fp16, else ``dtype``."""
+    return torch.float32 if dtype in (torch.bfloat16, torch.float16) else dtype

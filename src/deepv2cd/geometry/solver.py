@@ -102,7 +102,7 @@ def point_jacobians(points: torch.Tensor, intrinsics: torch.Tensor) -> tuple[tor
 
 
 def _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj):
-    """Per-edge sums ``A_e = sum J_j^T W J_j`` [B, E, 6, 6] and ``c_e = sum J_j^T W r`` [B, E, 6]."""
+    """Per-edge sums ``A_e = sum J_j^T W J_j`` [B, E, 6, 6], ``c_e = sum J_j^T W r`` [B, E, 6] and ``g_ij``."""
     B, E, H, W, _ = targets.shape
     Z_i = depth[:, ii] if depth.dim() == 4 else depth[:, None].expand(B, E, H, W)
     g_ij = poses[:, jj] @ se3_inverse(poses[:, ii])  # [B, E, 4, 4]
@@ -123,7 +123,7 @@ def _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj):
     Jw = J * torch.cat([w[..., 0], w[..., 1]], dim=1)[..., None]
     A = (Jw.transpose(1, 2) @ J).reshape(B, E, 6, 6)
     c = (Jw.transpose(1, 2) @ torch.cat([r[..., 0], r[..., 1]], dim=1)[..., None]).reshape(B, E, 6)
-    return A, c, se3_adjoint(g_ij.double())
+    return A, c, g_ij
 
 
 def _damped_solve(H: torch.Tensor, b: torch.Tensor, lambda_ep: float, lambda_lm: float, clip: float) -> torch.Tensor:
@@ -185,7 +185,7 @@ def gauss_newton_step(
     if int(ii.max()) >= N or int(jj.max()) >= N or (ii == jj).any():
         raise ValueError(f"ii, jj: edges must join two different frames of the {N} given")
 
-    A, c, adj = _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj)
+    A, c, g_ij = _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj)
     free = torch.tensor([k for k in range(N) if k != fixed], device=A.device)
     F_ = len(free)
 
@@ -194,6 +194,7 @@ def gauss_newton_step(
         # block diagonal, one 6 x 6 solve per edge, exactly the full solve's answer
         xi = _damped_solve(A, c, lambda_ep, lambda_lm, clip).to(poses.dtype)  # [B, E = F, 6]
     else:
+        adj = se3_adjoint(g_ij.double())
         adj_t = adj.transpose(-1, -2)
         # scatter the edge blocks into the [N, N] block matrix (index_put keeps autograd)
         Hm = torch.zeros(N, N, B, 6, 6, dtype=A.dtype, device=A.device)

@@ -12,6 +12,7 @@ import torch
 
 from .._checks import check_shape
 from ..geometry import relative_pose, reproject, sample
+from ..geometry._precision import geometry_dtype
 
 
 def plane_sweep(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
@@ -31,7 +32,7 @@ def plane_sweep(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.T
     D, E = depths.shape[0], N - 1
     # the geometry in fp32 (or fp64) even when the features are bf16: 8 bits of mantissa would put
     # the sample points a pixel or more off
-    geo = torch.float32 if features.dtype in (torch.bfloat16, torch.float16) else features.dtype
+    geo = geometry_dtype(features.dtype)
     T = relative_pose(poses[:, :1], poses[:, 1:]).to(geo)  # [B, E, 4, 4] keyframe -> j
     # one constant depth map per (batch, pair, hypothesis): Psi for every plane in one call
     planes = depths.to(geo).view(1, 1, D, 1, 1).expand(B, E, D, h, w).reshape(B * E * D, h, w)

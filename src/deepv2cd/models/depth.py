@@ -19,6 +19,7 @@ from torch import nn
 
 from .._checks import check_intrinsics, check_shape
 from ..geometry import scale_intrinsics
+from ..geometry._precision import geometry_dtype
 from .config import ModelConfig
 from .cost_volume import pairwise_cost_volume, plane_sweep
 from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
@@ -179,8 +180,7 @@ class DepthNetwork(nn.Module):
         feats = self.encode(images) if features is None else features
         check_shape("features", feats, [B, N, self.cfg.feature_dim, H // 4, W // 4])
 
-        geo = torch.float32 if feats.dtype in (torch.bfloat16, torch.float16) else feats.dtype
-        K4 = scale_intrinsics(intrinsics.to(geo), 0.25)  # geometry in fp32 (at least) whatever the features' dtype
+        K4 = scale_intrinsics(intrinsics.to(geometry_dtype(feats.dtype)), 0.25)  # fp32 geometry beside bf16 features
         if self.cfg.volume_mode == "avg":
             v = self._embedded_pairs(feats, poses, K4)  # [B (N-1), C, D, h, w]
             r = self.pair_conv2(self.pair_conv1(v))

@@ -37,7 +37,7 @@ from .flow_net import ResidualFlowNet
 from .layers import Stem
 from .outputs import MotionOutput
 from .pose_init import PoseRegressor
-from .precision import fast_layout_2d, full_precision
+from .precision import fast_layout_2d
 
 # Depth below this (internal unit) is raised to it before reprojection: holes in a filled ground
 # truth or zeros at the border must not put points on the camera plane.
@@ -197,9 +197,9 @@ class MotionNetwork(nn.Module):
             t_gn, w_gn = target, weight
             if self.cfg.clip_gn_gradients:  # DeepV2D's guard on the inputs of the solve
                 t_gn, w_gn = clip_dangerous_gradients(target), clip_dangerous_gradients(weight)
-            with full_precision(images.device.type):  # the normal equations and their solve in fp64
-                poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
-                                    lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
+            # the solve runs in fp64 outside autocast (geometry.pose_update)
+            poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
+                                lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
 
             T_new = relative_pose(poses[:, ii], poses[:, jj]).reshape(B * E, 4, 4)
             coords_new, valid_new = reproject(Z_edges.reshape(B * E, h, w), T_new, K_edges, return_valid=True)

@@ -71,11 +71,6 @@ def autocast(precision: str, device: torch.device | str = "cpu"):
     return contextlib.nullcontext()
 
 
-def full_precision(device_type: str):
-    """A region that runs in fp32 (or the dtype of its inputs) inside an autocast region."""
-    return torch.autocast(device_type, enabled=False)
-
-
 def fast_layout_2d(x: torch.Tensor) -> torch.Tensor:
     """``[B, C, H, W]`` in channels-last under reduced-precision autocast (oneDNN's native layout:
     the image encoders run 2-3x faster in it), unchanged otherwise."""

@@ -70,12 +70,13 @@ def pose_perturbation(batch: Clip, stage: StageConfig, gen: torch.Generator) -> 
     return noise.to(batch.images.device)
 
 
-def _regularization(model, config: TrainConfig, parts: dict, modules=None) -> torch.Tensor:
+def _with_regularization(loss: torch.Tensor, model, config: TrainConfig, parts: dict, modules=None) -> torch.Tensor:
+    """``loss`` plus DeepV2D's L2 terms when ``config.weight_regularization`` asks for them."""
     if not config.weight_regularization:
-        return torch.zeros((), device=next(model.parameters()).device)
+        return loss
     reg = l2_weight_terms(model, modules=modules)
     parts["l2"] = float(reg.detach())
-    return reg
+    return loss + reg
 
 
 def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen: torch.Generator,
@@ -90,7 +91,7 @@ def motion_step(model, batch: Clip, stage: StageConfig, config: TrainConfig, gen
                             pose_perturbation=pose_perturbation(batch, stage, gen), precision=precision).motion[0]
     poses_gt = scale_translation(batch.poses, s)
     loss, parts = L.motion_supervised_loss([out], poses_gt, _downsample(depth_in * s), config.loss)
-    loss = loss + _regularization(model, config, parts, [model.motion])
+    loss = _with_regularization(loss, model, config, parts, [model.motion])
     return StepResult(loss=loss, parts=parts)
 
 
@@ -188,7 +189,7 @@ def joint_step(
     else:
         loss, parts = L.semi_supervised_loss(batch.images, batch.intrinsics, [depth], depth_poses, [motion],
                                              poses_gt, config.loss)
-    loss = loss + _regularization(model, config, parts)
+    loss = _with_regularization(loss, model, config, parts)
     parts.update(parts_in)
     parts["pose_grad"] = float(pose_grad)
     sigma = None if depth.sigma is None else depth.sigma.detach() / s

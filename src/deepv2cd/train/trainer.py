@@ -240,6 +240,7 @@ class Trainer:
         loader = DataLoader(StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
                             collate_fn=collate, num_workers=self.config.num_workers, generator=loader_gen)
         self.net.train()
+        set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)
         bar = None
         if self.info.is_main and self.show_progress:
             from tqdm import tqdm
@@ -249,7 +250,6 @@ class Trainer:
         t_last, n_last = time.time(), 0
         for batch in loader:
             batch = batch.to(self.info.device)
-            set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)  # validation resets modes
             self._set_lr(opts, stage, step)
             gen = torch.Generator().manual_seed(mix_seed(self.config.seed, s_index, step, self.info.rank, 0, 2))
             self.model.zero_grad(set_to_none=True)  # every parameter, also those no optimiser holds
@@ -338,6 +338,8 @@ class Trainer:
             warnings.warn(f"validation skipped: {exc}", stacklevel=1)
             return
         metrics = validate(self.model, val, precision=self.precision)
+        # validation puts the model back in train mode: the frozen motion batch norm again in eval
+        set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)
         if not metrics:
             warnings.warn(f"validation skipped: the {stage.data} validation clips have no depth ground truth",
                           stacklevel=1)

@@ -42,6 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split-file", default=None, help="split file overriding the data set's default test split")
     p.add_argument("--out", default=None, help="output folder (default: eval_<data>)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first K clips")
+    p.add_argument("--data-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a data-set option, e.g. poses_root=kitti_poses for kitti-raw (repeatable)")
     p.add_argument("--iterations", type=int, default=None, help="inference iterations (default: the model's)")
     p.add_argument("--scaling", default=None, choices=SCALINGS,
                    help="per-image scale alignment (default: median = DeepV2D's median of gt/pred)")
@@ -119,6 +121,24 @@ def _jsonable(value) -> bool:
         return False
 
 
+def parse_data_options(items: list[str]) -> dict:
+    """``["poses_root=x", "clamp_to_split=true"]`` -> ``{"poses_root": "x", "clamp_to_split": True}`` (YAML values).
+
+    Example:
+        >>> parse_data_options(["poses_root=kitti_poses", "speed=[0.5, 1.0]"])
+        {'poses_root': 'kitti_poses', 'speed': [0.5, 1.0]}
+    """
+    import yaml
+
+    options = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--data-option: expected KEY=VALUE, got {item!r}")
+        options[key.strip()] = yaml.safe_load(value)
+    return options
+
+
 def run(args) -> int:
     from ..data.registry import DataRequest, build_dataset
     from ..eval.protocols import protocol_for
@@ -147,7 +167,7 @@ def run(args) -> int:
     # The whole split is requested (loaders index lazily) so that its size can be reported; the
     # runner stops after --limit clips.
     request = DataRequest(name=args.data, root=args.root, split="test", split_file=args.split_file,
-                          frames=cfg.frames, size=(cfg.height, cfg.width))
+                          frames=cfg.frames, size=(cfg.height, cfg.width), options=parse_data_options(args.data_option))
     try:
         dataset = build_dataset(request)
     except ImportError as exc:

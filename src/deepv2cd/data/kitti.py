@@ -1,4 +1,4 @@
-"""KITTI raw (Eigen split): clips of the left colour camera, poses from OXTS, lidar or annotated depth.
+"""KITTI raw (Eigen split): clips of the left colour camera, poses from OXTS or lidar, lidar or annotated depth.
 
 The root is the KITTI raw download as it unpacks::
 
@@ -15,7 +15,10 @@ Preprocessing is DeepV2D's: every image is resized to 1088 x 300 and its top 108
 (192 x 1088), the intrinsics follow; a clip is the window of N frames centred on the keyframe,
 clamped at the ends of the drive, keyframe first. Poses are world-to-camera of the rectified camera
 (``T_cam_imu inv(T_w_imu)``), with the world frame put at the keyframe camera (keyframe pose =
-identity). ``depth`` is the training supervision at model size; ``meta["eval_depth"]`` keeps the
+identity). A drive without ``oxts/`` takes its poses from the file ``deepv2cd lidar-poses`` writes
+(``<drive>_sync/poses_lidar_image_02.txt``, KITTI odometry format, one line per frame), in the
+drive folder or under ``poses_root`` in the same ``<date>/<drive>_sync/`` layout. ``depth`` is the
+training supervision at model size; ``meta["eval_depth"]`` keeps the
 evaluation ground truth at native resolution as the published protocols make it.
 """
 
@@ -31,8 +34,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..io.poses import read_poses_kitti
 from .clip import Clip
 from .kitti_calib import KittiCalibration, load_kitti_calibration
+from .kitti_lidar_poses import lidar_pose_file
 from .kitti_oxts import drive_scale, imu_pose, read_oxts
 from .kitti_velodyne import read_velodyne, velodyne_depth, velodyne_depth_protocol
 from .raster import read_png_scaled, read_rgb
@@ -40,6 +45,7 @@ from .splits import KittiFrame, KittiSplit, clamp_window, parse_kitti_split
 from .view import ModelView
 
 GT_KINDS = ("velodyne", "improved")
+POSE_SOURCES = ("auto", "oxts", "lidar")
 
 # Split files looked for in the root when none is given, in this order (the names they are
 # published under by Monodepth2 and DeepV2D).
@@ -77,6 +83,7 @@ class _Drive:
     velodyne: frozenset[int]
     improved_dir: Path
     improved: frozenset[int]
+    pose_file: Path | None = None  # lidar poses (None: OXTS)
 
     def image(self, k: int) -> Path:
         return self.path / f"image_0{self.camera}" / "data" / f"{k:010d}.png"
@@ -140,6 +147,13 @@ class KITTIRaw(Dataset):
         gt: ``"velodyne"`` (projected raw lidar) or ``"improved"`` (KITTI's annotated depth maps).
         size: model input ``(H, W)``; the default is DeepV2D's 192 x 1088, another size resizes that.
         depth_root: where the annotated depth maps are, when not inside ``root``.
+        poses: ``"oxts"``, ``"lidar"`` (the ``deepv2cd lidar-poses`` file) or ``"auto"`` (OXTS when the
+            drive has it, else the lidar pose file).
+        poses_root: where the lidar pose files are, in the ``<date>/<drive>_sync/`` layout, when not
+            in the drive folders themselves.
+        clamp_to_split: clamp each clip's window to the run of consecutive split frames around its
+            keyframe instead of to the drive, so that clips of a training range and of a validation
+            range of one drive never share a frame.
 
     A frame listed in the split whose files are missing is skipped; the count is printed (as the
     published evaluation scripts do) and kept in :attr:`skipped`.
@@ -156,11 +170,14 @@ class KITTIRaw(Dataset):
 
     def __init__(self, root: str | os.PathLike, split: str = "test", split_file: str | os.PathLike | None = None,
                  frames: int = 5, gt: str = "velodyne", size: tuple[int, int] = (192, 1088),
-                 depth_root: str | os.PathLike | None = None) -> None:
-        if split not in ("train", "test"):
+                 depth_root: str | os.PathLike | None = None, poses: str = "auto",
+                 poses_root: str | os.PathLike | None = None, clamp_to_split: bool = False) -> None:
+        if split not in ("train", "test") and not (split == "val" and split_file is not None):
             # No validation split is published for the Eigen protocol; a trainer asking for one gets this error.
             raise ValueError(f"split: KITTI raw has 'train' (Eigen train scenes) and 'test' (Eigen test frames), "
-                             f"got {split!r}")
+                             f"got {split!r} (a validation split needs its own split file)")
+        if poses not in POSE_SOURCES:
+            raise ValueError(f"poses: expected one of {POSE_SOURCES}, got {poses!r}")
         if gt not in GT_KINDS:
             raise ValueError(f"gt: expected one of {GT_KINDS}, got {gt!r}")
         if frames < 1:
@@ -173,12 +190,17 @@ class KITTIRaw(Dataset):
         self.gt = gt
         self.size = (int(size[0]), int(size[1]))
         self.depth_root = Path(depth_root) if depth_root is not None else None
+        self.poses = poses
+        self.poses_root = Path(poses_root) if poses_root is not None else None
+        self.clamp_to_split = bool(clamp_to_split)
         self.split_file = Path(split_file) if split_file is not None else find_split_file(self.root, split, gt)
         self.split_entries: KittiSplit = parse_kitti_split(self.split_file)
 
         self._drives: dict[tuple[str, int], _Drive | None] = {}
         self._calib: dict[tuple[str, int], KittiCalibration] = {}
         self._scale: dict[tuple[str, int], float] = {}
+        self._lidar_poses: dict[tuple[str, int], np.ndarray] = {}
+        self._listed: dict[tuple[str, int], set[int]] = {}
         self.samples: list[_Sample] = []
         self.skipped: list[str] = []
         self.no_ground_truth = 0
@@ -197,18 +219,46 @@ class KITTIRaw(Dataset):
             # Where the annotated maps are; when absent, where they would be (named in skip messages).
             improved_dir = self._improved_dir(date, drive, camera) or \
                 path / "proj_depth" / "groundtruth" / f"image_0{camera}"
+            oxts = len(_frame_numbers(path / "oxts" / "data", ".txt"))
+            images = _frame_numbers(path / f"image_0{camera}" / "data", ".png")
+            pose_file = self._pose_file(date, drive, camera, path, oxts)
             self._drives[key] = _Drive(
                 date=date, drive=drive, camera=camera, path=path,
-                length=len(_frame_numbers(path / "oxts" / "data", ".txt")),
-                images=_frame_numbers(path / f"image_0{camera}" / "data", ".png"),
+                length=oxts if pose_file is None else len(self._read_lidar_poses(key, pose_file, images)),
+                images=images,
                 velodyne=_frame_numbers(path / "velodyne_points" / "data", ".bin"),
                 improved_dir=improved_dir,
                 improved=_frame_numbers(improved_dir, ".png"),
+                pose_file=pose_file,
             )
             if (date, camera) not in self._calib:
                 # A missing or incomplete calibration is an error, not a skipped frame.
                 self._calib[(date, camera)] = load_kitti_calibration(self.root / date, camera)
         return self._drives[key]
+
+    def _pose_file(self, date: str, drive: str, camera: int, path: Path, oxts: int) -> Path | None:
+        """The lidar pose file of a drive, None when its poses come from OXTS; a clear error when it has neither."""
+        if self.poses == "oxts" or (self.poses == "auto" and oxts):
+            if not oxts:
+                raise ValueError(f"{path}: no OXTS files in oxts/data (poses='oxts')")
+            return None
+        candidates = [lidar_pose_file(path, camera)]
+        if self.poses_root is not None:
+            candidates.insert(0, lidar_pose_file(self.poses_root / date / f"{drive}_sync", camera))
+        for candidate in candidates:
+            if candidate.is_file():
+                return candidate
+        raise ValueError(f"{path}: no poses: neither oxts/data nor {candidates[0].name} (looked in "
+                         f"{', '.join(str(c.parent) for c in candidates)}); make them with "
+                         f"'deepv2cd lidar-poses --root {path}'")
+
+    def _read_lidar_poses(self, key: tuple[str, int], pose_file: Path, images: frozenset[int]) -> np.ndarray:
+        poses = read_poses_kitti(pose_file).numpy()
+        if images and len(poses) != max(images) + 1:
+            raise ValueError(f"{pose_file}: {len(poses)} poses, but the drive has frames 0 to {max(images)} "
+                             f"({max(images) + 1} expected, one line per frame)")
+        self._lidar_poses[key] = poses
+        return poses
 
     def _improved_dir(self, date: str, drive: str, camera: int) -> Path | None:
         tail = Path(f"{drive}_sync") / "proj_depth" / "groundtruth" / f"image_0{camera}"
@@ -241,9 +291,9 @@ class KITTIRaw(Dataset):
                 self.skipped.append(str(self.root / req.drive_dir))
                 continue
             if not 0 <= req.frame < drive.length:
-                self.skipped.append(str(drive.oxts(req.frame)))
+                self.skipped.append(str(drive.oxts(req.frame) if drive.pose_file is None else drive.image(req.frame)))
                 continue
-            window = clamp_window(req.frame, self.frames, drive.length)
+            window = self._window(req, drive)
             missing = [k for k in window if k not in drive.images]
             if missing:
                 self.skipped.append(str(drive.image(missing[0])))
@@ -258,6 +308,18 @@ class KITTIRaw(Dataset):
                     self.no_ground_truth += 1
                 continue
             self.samples.append(_Sample((req.drive, req.camera), req.frame, tuple(window)))
+
+    def _window(self, req: KittiFrame, drive: _Drive) -> list[int]:
+        if not self.clamp_to_split:
+            return clamp_window(req.frame, self.frames, drive.length)
+        listed = self._listed.setdefault((req.drive, req.camera), {
+            f.frame for f in self.split_entries.frames if (f.drive, f.camera) == (req.drive, req.camera)})
+        first = last = req.frame
+        while first - 1 in listed:
+            first -= 1
+        while last + 1 in listed:
+            last += 1
+        return [first + k for k in clamp_window(req.frame - first, self.frames, last - first + 1)]
 
     def _report(self) -> None:
         listed = len(self.split_entries)
@@ -282,6 +344,10 @@ class KITTIRaw(Dataset):
 
     def _poses(self, drive: _Drive, window: tuple[int, ...], calib: KittiCalibration) -> torch.Tensor:
         key = (drive.drive, drive.camera)
+        if drive.pose_file is not None:
+            # world-to-camera poses of this camera already; the world is moved to the keyframe
+            g = self._lidar_poses[key][list(window)]
+            return torch.from_numpy(g @ np.linalg.inv(g[0])).float()
         if key not in self._scale:
             self._scale[key] = drive_scale(drive.path / "oxts" / "data")
         scale = self._scale[key]

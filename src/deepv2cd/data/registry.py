@@ -56,7 +56,7 @@ def _kitti_eigen(req: DataRequest, gt: str) -> Dataset:
     from .kitti import KITTIRaw
 
     return KITTIRaw(_need_root(req), split_file=req.split_file, split=req.split, frames=req.frames, gt=gt,
-                    size=req.size)
+                    size=req.size, **req.options)
 
 
 def _kitti2015(req: DataRequest) -> Dataset:
@@ -83,13 +83,20 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
     "vkitti2": _vkitti2,
     "kitti-eigen": lambda r: _kitti_eigen(r, "velodyne"),
     "kitti-eigen-improved": lambda r: _kitti_eigen(r, "improved"),
+    # any KITTI raw drives named by a split file (e.g. a drive posed by `deepv2cd lidar-poses`)
+    "kitti-raw": lambda r: _kitti_eigen(r, "velodyne"),
     "kitti2015": _kitti2015,
     "cityscapes": _cityscapes,
 }
 
 
 # the keyword options each data set takes beyond the common request fields
-OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",)}
+_KITTI_OPTIONS = ("poses", "poses_root", "clamp_to_split")
+OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",),
+                                      "kitti-eigen": _KITTI_OPTIONS, "kitti-eigen-improved": _KITTI_OPTIONS,
+                                      "kitti-raw": _KITTI_OPTIONS}
+# options that change only how training clips are drawn; validation and evaluation leave them out
+TRAINING_ONLY_OPTIONS = ("speed",)
 
 
 def check_options(name: str, options: dict) -> None:

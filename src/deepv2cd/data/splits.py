@@ -23,7 +23,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-_DRIVE = r"(?P<date>\d{4}_\d{2}_\d{2})_drive_(?P<num>\d{4})"
+# KITTI numbers its drives (drive_0002); a drive renamed by its user keeps letters and digits
+_DRIVE = r"(?P<date>\d{4}_\d{2}_\d{2})_drive_(?P<num>\d{4}|[0-9A-Za-z]+)"
 _DATE_DIR = r"(?P<date_dir>\d{4}_\d{2}_\d{2})"
 _MONODEPTH2 = re.compile(rf"^{_DATE_DIR}/{_DRIVE}_sync\s+(?P<frame>\d+)(?:\s+(?P<side>[lr]))?$")
 _DEEPV2D = re.compile(rf"^{_DATE_DIR}/{_DRIVE}_sync/image_0(?P<cam>[23])/data/(?P<frame>\d+)\.png$")

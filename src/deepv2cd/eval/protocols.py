@@ -177,6 +177,11 @@ PROTOCOLS: dict[str, Protocol] = {
         reference="Eigen test split, improved (annotated) ground truth; Garg crop as DeepV2D / Monodepth2",
         notes=(_KITTI_NOTE, "Monodepth2 and Manydepth evaluate the improved maps without a crop: use --crop none"),
     ),
+    "kitti-raw": Protocol(
+        "kitti-raw", crop="garg",
+        reference="KITTI raw frames of a split file, raw velodyne ground truth; Garg crop as on the Eigen split",
+        notes=(_KITTI_NOTE,),
+    ),
     "kitti2015": Protocol(
         "kitti2015", crop="garg", regions=True,
         reference="KITTI 2015 training split, disp_occ_0 ground truth, obj_map moving objects; crop as on KITTI Eigen",

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..utils.atomic import atomic_path, atomic_write_text
 from ..viz import save_colormap_png, save_rgb_png
+from .calibration import calibration_table, plot_reliability
 
 DEPTH_COLUMNS = (
     ("abs_rel", "Abs Rel ↓"), ("sq_rel", "Sq Rel ↓"), ("rmse", "RMSE ↓"), ("rmse_log", "RMSE log ↓"),
@@ -157,6 +158,9 @@ def main_table(results: dict) -> str:
     sp_headers, sp_rows = sparsification_table(results)
     if sp_rows:
         out.append(text_table(sp_headers, sp_rows))
+    calibration = calibration_table(results)
+    if calibration:
+        out.append(text_table(*calibration))
     return "\n\n".join(out)
 
 
@@ -288,6 +292,10 @@ def write_report(folder: str | os.PathLike, results: dict, samples: Sequence = (
                      [("sparsification", "figures/sparsification.png")]
                      + ([("sparsification on moving objects and static scene", "figures/sparsification_regions.png")]
                         if has_regions_plot else [])))
+    calibration = calibration_table(results)
+    if calibration and plot_reliability(figures / "reliability.png", results):
+        sections.append(("Is sigma calibrated? Laplace coverage", "table", calibration))
+        sections.append(("Reliability of sigma", "figure", [("reliability", "figures/reliability.png")]))
     poses = poses_table(results)
     if poses:
         sections.append(("Camera poses", "table", poses))

@@ -7,8 +7,8 @@ the native image (default: all of it); the prediction, sigma and entropy are res
 (``align_corners=False``, OpenCV's ``INTER_LINEAR`` as the published scripts use) into that box,
 and pixels outside it are not evaluated. ``clip.meta["eval_dynamic"]`` is the native-resolution
 moving-object mask when present. Otherwise ``clip.depth`` is evaluated at model resolution, with
-``clip.dynamic`` as the moving-object mask. Pose errors use ``clip.poses`` unless
-``clip.meta["poses_valid"]`` is false (a data set without ground-truth poses) or they are not finite.
+``clip.dynamic`` as the moving-object mask. Pose errors use ``clip.poses`` unless ``clip.meta["poses_valid"]``
+is false (no ground-truth poses) or they are not finite. Sigma's calibration: :mod:`.calibration`.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from ..utils.atomic import atomic_directory, atomic_write_text
+from .calibration import CalibrationAccumulator
 from .metrics import align_prediction, compute_errors, evaluation_mask, mean_metrics
 from .poses import pose_errors, summarize_pose_errors
 from .protocols import Protocol, protocol_for
@@ -164,11 +165,8 @@ def model_description(model, checkpoint: str | None = None) -> dict:
 
 
 def _clip_name(meta, index: int) -> str:
-    if isinstance(meta, dict):
-        parts = [str(meta[k]) for k in ("dataset", "sequence", "frame") if k in meta]
-        if parts:
-            return " / ".join(parts)
-    return f"clip {index}"
+    parts = [str(meta[k]) for k in ("dataset", "sequence", "frame") if k in meta] if isinstance(meta, dict) else []
+    return " / ".join(parts) if parts else f"clip {index}"
 
 
 def _image_uint8(images: torch.Tensor) -> np.ndarray:
@@ -188,6 +186,7 @@ class _Accumulator:
         self.poses: list[dict] = []
         self.scales: list[float] = []
         self.skipped = 0
+        self.calibration = CalibrationAccumulator()
 
     def add(self, pred, clip) -> Sample | None:
         p = self.protocol
@@ -215,6 +214,8 @@ class _Accumulator:
             uncertainties["sigma"] = pred.sigma[0]
         for name, u in uncertainties.items():
             u_e = resize_into_box(u, box, shape)
+            if name == "sigma":  # metres of the model's depth: the depth's scale applies
+                self.calibration.add(aligned, gt, u_e * scale[0], mask=valid)
             self.sparse[name].append(sparsification(aligned, gt, u_e, mask=valid, steps=p.steps, keep=p.keep))
             if dyn is not None:
                 for region_name, region in (("dynamic", valid & dyn), ("static", valid & ~dyn)):
@@ -295,6 +296,7 @@ class _Accumulator:
                 block["oracle"] = {m: agg[m]["oracle"] for m in SPARSIFICATION_METRICS}
                 out["sparsification_regions"][region_name][name] = block
 
+        out["calibration"] = self.calibration.results()
         out["poses"] = summarize_pose_errors(self.poses) if self.poses else {}
         out["count"] = len(self.depth)
         out["skipped"] = self.skipped
@@ -307,12 +309,12 @@ class _Accumulator:
 
 def _json_ready(value):
     """Replace non-finite floats (not valid JSON) by None, tuples by lists, tensors by lists."""
+    if isinstance(value, torch.Tensor):
+        value = value.tolist()
     if isinstance(value, dict):
         return {str(k): _json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_json_ready(v) for v in value]
-    if isinstance(value, torch.Tensor):
-        return _json_ready(value.tolist())
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):

@@ -49,6 +49,8 @@ class StageConfig:
         data: a data-set name of :mod:`deepv2cd.data.registry` (``synthdrive``, ``vkitti2``, ...).
         root: its root folder (None for ``synthdrive``).
         split_file: optional split file.
+        val_split_file: the split file of the stage's validation clips (default: ``split_file``
+            with the validation split).
         data_options: the data set's own options (``synthdrive``: ``speed: [slowest, fastest]``
             in metres per frame), for the training split only; validation uses the standing split.
         train_clips: use only the first K training clips (None = all): small sets repeat clips,
@@ -84,6 +86,7 @@ class StageConfig:
     data: str = "synthdrive"
     root: str | None = None
     split_file: str | None = None
+    val_split_file: str | None = None
     data_options: dict = field(default_factory=dict)
     train_clips: int | None = None
     steps: int = 1000

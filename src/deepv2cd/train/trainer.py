@@ -9,6 +9,7 @@ therefore ends with the same weights as one that was never interrupted (on CPU w
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import random
 import signal
@@ -25,7 +26,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from ..data.clip import collate
-from ..data.registry import DataRequest, build_dataset
+from ..data.registry import TRAINING_ONLY_OPTIONS, DataRequest, build_dataset
 from ..utils.atomic import atomic_write_text
 from . import distributed as D
 from .batches import StepBatches, StepClips, mix_seed
@@ -129,8 +130,14 @@ class Trainer:
         self.model = DeepV2cD(self.model_config)
         if config.init:
             start = DeepV2cD.from_pretrained(config.init)
-            if start.config != self.model_config:
-                raise ValueError(f"init: {config.init} has another model configuration than this run's model")
+            # the networks are fully convolutional (the pose regressor pools to a fixed grid), so
+            # a model trained at one input size starts a run at another: only the size may differ
+            same_size = start.config.replace(height=self.model_config.height, width=self.model_config.width)
+            if same_size != self.model_config:
+                other = [f.name for f in dataclasses.fields(same_size)
+                         if getattr(same_size, f.name) != getattr(self.model_config, f.name)]
+                raise ValueError(f"init: {config.init} has another model configuration than this run's model "
+                                 f"(differs in {', '.join(other)}; only height and width may differ)")
             self.model.load_state_dict(start.state_dict())
         self.model = self.model.to(self.info.device)
         from ..models.precision import resolve_precision
@@ -171,9 +178,10 @@ class Trainer:
 
     def _dataset(self, stage: StageConfig, split: str, limit: int | None) -> Dataset:
         cfg = self.model_config
-        req = DataRequest(name=stage.data, root=stage.root, split=split, split_file=stage.split_file,
-                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit,
-                          options=dict(stage.data_options) if split == "train" else {})
+        options = {k: v for k, v in stage.data_options.items() if split == "train" or k not in TRAINING_ONLY_OPTIONS}
+        split_file = stage.val_split_file if split != "train" and stage.val_split_file else stage.split_file
+        req = DataRequest(name=stage.data, root=stage.root, split=split, split_file=split_file,
+                          frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit, options=options)
         return build_dataset(req)
 
     def _writer(self):

@@ -1,0 +1,287 @@
+"""Camera poses of a KITTI raw drive from its velodyne scans (for drives without OXTS, or with bad GPS).
+
+Consecutive scans are registered with generalized ICP (``small_gicp``), each pair started from the
+previous pair's motion (constant velocity). Moving objects (the cars of dense traffic) are handled
+by trimming: after a first alignment, the points whose nearest neighbour in the other scan lies
+further than ``trim`` times the median distance are dropped and the pair is aligned again from
+the first result, so the motion is the static scene's.
+
+The chain ``T_w_velo(k)`` (velodyne k -> velodyne 0) becomes world-to-camera poses of the
+rectified camera with the calibration: ``g_k = T_cam_velo inv(T_w_velo(k)) inv(T_cam_velo)``,
+whose world is the first frame's camera (``g_0 = I``), as KITTI odometry's files put it.
+
+Checks that need no ground truth (:func:`consistency_report`, :func:`warp_check`): the drive
+registered backwards must give the same motion, and warping each frame into its neighbour with
+the lidar depth and these poses must match the images much better than with identity poses.
+
+Example:
+    >>> files = sorted(Path(drive, "velodyne_points/data").glob("*.bin"))   # doctest: +SKIP
+    >>> scans = [read_velodyne(p)[:, :3] for p in files]                  # doctest: +SKIP
+    >>> T_w_velo = lidar_odometry(scans)                              # doctest: +SKIP
+    >>> g = camera_poses_from_lidar(T_w_velo, calib.T_cam_velo)       # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..io.poses import rigid_inverse
+
+
+def _need_small_gicp():
+    try:
+        import small_gicp
+    except ImportError:
+        raise ImportError("lidar registration needs the small-gicp package: pip install 'deepv2cd[lidar]'") from None
+    return small_gicp
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Settings of the scan-to-scan registration.
+
+    Attributes:
+        min_range, max_range: points nearer or further than this (metres) are left out (the
+            ego car's own returns; sparse, noisy far returns).
+        voxel: down-sampling resolution (metres) before the registration.
+        max_distance: largest point-to-point correspondence distance (metres).
+        trim: points further than ``trim`` x the median nearest-neighbour distance after the first
+            alignment are dropped before the second (0 = one alignment, no trimming).
+        iterations: GICP iterations per alignment.
+    """
+
+    min_range: float = 3.0
+    max_range: float = 80.0
+    voxel: float = 0.25
+    max_distance: float = 1.0
+    trim: float = 1.5
+    iterations: int = 30
+
+
+def _crop(points: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    points = np.asarray(points, dtype=np.float64)[:, :3]
+    r = np.linalg.norm(points, axis=1)
+    return points[(r > cfg.min_range) & (r < cfg.max_range)]
+
+
+def register_pair(target: np.ndarray, source: np.ndarray, init: np.ndarray | None = None,
+                  config: RegistrationConfig | None = None) -> tuple[np.ndarray, float]:
+    """``T_target_source`` (``[4, 4]``, source points -> target frame) of two scans, and the inlier fraction.
+
+    Args:
+        target, source: ``[P, >=3]`` points (metres).
+        init: initial ``T_target_source`` (identity when None).
+        config: :class:`RegistrationConfig`.
+
+    Example:
+        >>> T, inliers = register_pair(scan0, scan1)   # doctest: +SKIP
+    """
+    sg = _need_small_gicp()
+    config = config or RegistrationConfig()
+    tgt, src = _crop(target, config), _crop(source, config)
+    if len(tgt) < 100 or len(src) < 100:
+        raise ValueError(f"a scan has too few points between {config.min_range} and {config.max_range} m "
+                         f"to register ({len(tgt)} and {len(src)})")
+    T = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
+    tgt_cloud, tgt_tree = sg.preprocess_points(tgt, downsampling_resolution=config.voxel, num_threads=1)
+    src_cloud, _ = sg.preprocess_points(src, downsampling_resolution=config.voxel, num_threads=1)
+
+    def align(cloud) -> np.ndarray:
+        result = sg.align(tgt_cloud, cloud, tgt_tree, init_T_target_source=T, registration_type="GICP",
+                          max_correspondence_distance=config.max_distance, max_iterations=config.iterations,
+                          num_threads=1)
+        return np.asarray(result.T_target_source)
+
+    T = align(src_cloud)
+    if config.trim <= 0:
+        return T, 1.0
+    # Trimming: the static scene agrees after the first alignment, moving objects do not.
+    from scipy.spatial import cKDTree
+
+    src_points = src_cloud.points()[:, :3]
+    moved = src_points @ T[:3, :3].T + T[:3, 3]
+    distance, _ = cKDTree(tgt_cloud.points()[:, :3]).query(moved)
+    keep = distance <= config.trim * max(float(np.median(distance)), 1e-3)
+    inliers = float(keep.mean())
+    trimmed = sg.PointCloud(src_points[keep])
+    sg.estimate_covariances(trimmed, num_neighbors=10, num_threads=1)
+    return align(trimmed), inliers
+
+
+def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | None = None,
+                   progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """Chain scan-to-scan registrations: ``T_w_velo`` ``[N, 4, 4]`` (velodyne k -> velodyne 0) and inliers ``[N-1]``.
+
+    Each pair starts from the previous pair's motion (constant velocity).
+
+    Args:
+        scans: N scans ``[P, >=3]`` in time order.
+        config: :class:`RegistrationConfig`.
+        progress: optional callable ``progress(k, N)``.
+    """
+    if len(scans) < 2:
+        raise ValueError(f"lidar odometry needs at least 2 scans, got {len(scans)}")
+    poses = [np.eye(4)]
+    inliers = []
+    motion = np.eye(4)
+    for k in range(1, len(scans)):
+        motion, fraction = register_pair(scans[k - 1], scans[k], init=motion, config=config)
+        poses.append(poses[-1] @ motion)
+        inliers.append(fraction)
+        if progress is not None:
+            progress(k, len(scans))
+    return np.stack(poses), np.asarray(inliers)
+
+
+def camera_poses_from_lidar(T_w_velo: np.ndarray, T_cam_velo: np.ndarray) -> np.ndarray:
+    """World-to-camera poses ``[N, 4, 4]`` of the camera rigidly mounted at ``T_cam_velo`` (world = camera 0).
+
+    ``g_k = T_cam_velo inv(T_w_velo(k)) inv(T_cam_velo)``: a point of camera 0 goes to velodyne 0,
+    to velodyne k, then to camera k.
+
+    Example:
+        >>> T = np.tile(np.eye(4), (2, 1, 1)); T[1, 0, 3] = 1.0    # velodyne moves 1 m forward (x)
+        >>> C = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1.0]])  # x forward -> z
+        >>> camera_poses_from_lidar(T, C)[1][:3, 3]                 # the world moves 1 m towards the camera
+        array([ 0.,  0., -1.])
+    """
+    T_cam_velo = np.asarray(T_cam_velo, dtype=np.float64)
+    return T_cam_velo @ rigid_inverse(np.asarray(T_w_velo, dtype=np.float64)) @ rigid_inverse(T_cam_velo)
+
+
+def _angle_deg(R: np.ndarray) -> np.ndarray:
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def relative_motions(poses: np.ndarray) -> np.ndarray:
+    """``[N-1, 4, 4]`` motion between consecutive world-to-camera poses: ``g_{k+1} inv(g_k)``."""
+    return poses[1:] @ rigid_inverse(poses[:-1])
+
+
+def consistency_report(forward: np.ndarray, backward: np.ndarray) -> dict:
+    """How well two estimates of the same trajectory (world-to-camera ``[N, 4, 4]``) agree.
+
+    ``forward`` registers the drive in time order, ``backward`` in reverse (then re-indexed), so
+    their disagreement bounds the registration error without ground truth. Reported: per
+    consecutive pair the rotation (degrees) and translation (metres) of ``inv(M_f) M_b``, and the
+    trajectory ATE (RMSE of camera centres after SE(3) alignment) and RPE (consecutive frames) as
+    the ``evo`` package computes them when it is installed.
+    """
+    mf, mb = relative_motions(forward), relative_motions(backward)
+    diff = rigid_inverse(mf) @ mb
+    rot = _angle_deg(diff[:, :3, :3])
+    trans = np.linalg.norm(diff[:, :3, 3], axis=1)
+    step = np.linalg.norm(mf[:, :3, 3], axis=1)
+    report = {
+        "pairs": int(len(mf)),
+        "path_length_m": float(step.sum()),
+        "step_m": {"mean": float(step.mean()), "max": float(step.max())},
+        "pair_rotation_deg": {"mean": float(rot.mean()), "max": float(rot.max())},
+        "pair_translation_m": {"mean": float(trans.mean()), "max": float(trans.max())},
+    }
+    report.update(evo_trajectory_errors(backward, forward))
+    return report
+
+
+def evo_trajectory_errors(reference: np.ndarray, estimate: np.ndarray) -> dict:
+    """ATE (translation RMSE after SE(3) alignment) and RPE (1-frame translation and rotation RMSE) by ``evo``.
+
+    Args:
+        reference, estimate: world-to-camera poses ``[N, 4, 4]``.
+
+    Returns:
+        ``{"ate_m": ..., "rpe_m": ..., "rpe_deg": ...}``, or ``{}`` when ``evo`` is not installed.
+    """
+    try:
+        from evo.core import metrics
+        from evo.core.trajectory import PosePath3D
+    except ImportError:
+        return {}
+    ref = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(reference, dtype=np.float64))))
+    est = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(estimate, dtype=np.float64))))
+    est.align(ref, correct_scale=False)
+    ape = metrics.APE(metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    out = {"ate_m": float(ape.get_statistic(metrics.StatisticsType.rmse))}
+    for relation, key in ((metrics.PoseRelation.translation_part, "rpe_m"),
+                          (metrics.PoseRelation.rotation_angle_deg, "rpe_deg")):
+        rpe = metrics.RPE(relation, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)
+        rpe.process_data((ref, est))
+        out[key] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
+    return out
+
+
+def _grey(image: torch.Tensor) -> torch.Tensor:
+    return image.float().mean(dim=0, keepdim=True)
+
+
+def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples ``[P]`` of a ``[1, H, W]`` image at pixel coordinates ``uv`` ``[P, 2]``."""
+    H, W = image.shape[-2:]
+    grid = torch.stack([2 * uv[:, 0] / (W - 1) - 1, 2 * uv[:, 1] / (H - 1) - 1], dim=-1)
+    out = torch.nn.functional.grid_sample(image[None], grid[None, None].float(), align_corners=True)
+    return out[0, 0, 0]
+
+
+def photometric_errors(image_i: torch.Tensor, image_j: torch.Tensor, points_i: np.ndarray, T_ji: np.ndarray,
+                       intrinsics: np.ndarray) -> tuple[float, float]:
+    """Mean grey-level L1 error of lidar points seen in frame i, looked up in frame j: with ``T_ji`` and with identity.
+
+    Args:
+        image_i, image_j: ``[3, H, W]`` images in [0, 1].
+        points_i: ``[P, 3]`` points in camera i (metres).
+        T_ji: ``[4, 4]`` camera i -> camera j.
+        intrinsics: ``[fx, fy, cx, cy]``.
+
+    Only points that land inside both images with either pose are counted, so both numbers use the
+    same points.
+    """
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    H, W = image_i.shape[-2:]
+
+    def pixels(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = X[:, 2]
+        uv = np.stack([fx * X[:, 0] / np.maximum(z, 1e-6) + cx, fy * X[:, 1] / np.maximum(z, 1e-6) + cy], 1)
+        ok = (z > 0.5) & (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+        return uv, ok
+
+    uv_i, ok_i = pixels(points_i)
+    uv_j, ok_j = pixels(points_i @ T_ji[:3, :3].T + T_ji[:3, 3])
+    ok = ok_i & ok_j
+    if ok.sum() < 50:
+        raise ValueError(f"only {int(ok.sum())} lidar points are seen in both frames")
+    gi, gj = _grey(image_i), _grey(image_j)
+    ref = _sample(gi, torch.from_numpy(uv_i[ok]))
+    with_pose = (_sample(gj, torch.from_numpy(uv_j[ok])) - ref).abs().mean()
+    identity = (_sample(gj, torch.from_numpy(uv_i[ok])) - ref).abs().mean()
+    return float(with_pose), float(identity)
+
+
+def visible_points(points: np.ndarray, intrinsics: np.ndarray, size: tuple[int, int], window: int = 7,
+                   tolerance: float = 0.1) -> np.ndarray:
+    """The camera-frame points ``[Q, 3]`` of a scan that the camera sees (occluded ones removed).
+
+    The lidar sits above and behind the camera, so it sees surfaces the camera does not: they
+    project among the pixels of the object in front. A point is kept when it is the nearest of its
+    pixel and no more than ``tolerance`` (relative) behind the nearest point in a ``window`` x
+    ``window`` neighbourhood; the kept points are returned at their pixel centres.
+
+    Args:
+        points: ``[P, 3]`` points in the camera frame (metres).
+        intrinsics: ``[fx, fy, cx, cy]``.
+        size: ``(H, W)`` of the image.
+    """
+    from .kitti_velodyne import velodyne_depth
+
+    depth = torch.from_numpy(velodyne_depth(points, np.eye(4), intrinsics, size))
+    filled = torch.where(depth > 0, depth, torch.full_like(depth, 1e6))
+    nearest = -torch.nn.functional.max_pool2d(-filled[None, None], window, 1, window // 2)[0, 0]
+    v, u = torch.nonzero((depth > 0) & (depth <= nearest * (1 + tolerance)), as_tuple=True)
+    z = depth[v, u].double().numpy()
+    fx, fy, cx, cy = (float(x) for x in intrinsics)
+    return np.stack([(u.numpy() - cx) * z / fx, (v.numpy() - cy) * z / fy, z], axis=1)

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 
 from deepv2cd.data import Clip
 from deepv2cd.eval import align_prediction, depth_metrics, evaluate, evaluation_mask, protocol_for, sparsification
+from deepv2cd.eval.calibration import CalibrationAccumulator
 from deepv2cd.eval.runner import resize_into_box
 
 H, W, N = 12, 16, 3
@@ -143,6 +144,13 @@ def test_numbers_equal_the_metric_functions(tmp_path):
     assert results["sparsification"]["sigma"]["abs_rel"]["ause"] < results["sparsification"]["entropy"]["abs_rel"][
         "ause"]
     assert results["sparsification"]["oracle"]["abs_rel"]["ause"] == 0.0
+    # Calibration pools |aligned - gt| / (scale * sigma) over the same pixels
+    acc = CalibrationAccumulator()
+    _, scales = align_prediction(pred, gt, valid)
+    for i in range(len(clips)):
+        acc.add(aligned[i], gt[i], preds[i].sigma[0] * scales[i], mask=valid[i])
+    assert results["calibration"]["coverage"] == acc.results()["coverage"]
+    assert results["calibration"]["pixels"] == int(valid.sum())
     # Poses: right direction, wrong scale -> only the scale-aligned error is zero.
     assert results["poses"]["trans_m"] == pytest.approx(0.0, abs=1e-6)
     assert results["poses"]["rot_deg"] == pytest.approx(0.0, abs=1e-4)
@@ -153,6 +161,7 @@ def test_numbers_equal_the_metric_functions(tmp_path):
     md = (out / "report.md").read_text()
     assert "Abs Rel" in md and "ARE Dyn." in md and "filtered 80 %" in md and "garg" not in md.split("\n")[2]
     assert (out / "figures" / "sparsification.png").stat().st_size > 1000
+    assert (out / "figures" / "reliability.png").is_file() and "Laplace coverage" in md
     assert (out / "figures" / "sample01_sigma.png").is_file() and not (out / "figures" / "sample02_image.png").exists()
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 2 + 2 * 6 and "src=\"figures/" not in html

@@ -167,5 +167,12 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
     start = Trainer(follow, tmp_path / "follow", show_progress=False).model.state_dict()
     assert all(torch.equal(v, start[k]) for k, v in model.state_dict().items())
     other = load_config(make_config([{**JOINT, "steps": 1}], init=str(path), model={"frames": 4}))
-    with pytest.raises(ValueError, match="another model configuration"):
+    with pytest.raises(ValueError, match="another model configuration.*differs in frames"):
         Trainer(other, tmp_path / "other", show_progress=False)
+    # the networks are fully convolutional: a run at another input size starts from the same weights
+    size = model.config.height * 2, model.config.width * 2
+    bigger = load_config(make_config([{**JOINT, "steps": 1}], init=str(path),
+                                     model={"height": size[0], "width": size[1]}))
+    grown = Trainer(bigger, tmp_path / "bigger", show_progress=False)
+    assert (grown.model.config.height, grown.model.config.width) == size
+    assert all(torch.equal(v, grown.model.state_dict()[k]) for k, v in model.state_dict().items())

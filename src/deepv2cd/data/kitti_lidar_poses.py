@@ -140,11 +140,13 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
     save_poses_kitti(target, poses)
     atomic_write_text(target.with_suffix(".json"), json.dumps(report, indent=1) + "\n")
     if verbose:
-        fb = report.get("forward_backward", {})
-        warp = report.get("warp_check", {})
-        print(f"{target}: {len(frames)} poses, path {fb.get('path_length_m', float('nan')):.2f} m; "
-              f"forward/backward {fb.get('pair_rotation_deg', {}).get('mean', float('nan')):.3f} deg, "
-              f"{fb.get('pair_translation_m', {}).get('mean', float('nan')) * 100:.1f} cm per pair; "
-              f"warp error lidar poses / identity: mean {warp.get('ratio_mean', float('nan')):.2f}, "
-              f"worst {warp.get('ratio_max', float('nan')):.2f}", file=sys.stderr)
+        parts = [f"{target}: {len(frames)} poses"]
+        fb, warp = report.get("forward_backward"), report.get("warp_check")
+        if fb:
+            parts.append(f"path {fb['path_length_m']:.2f} m; forward/backward {fb['pair_rotation_deg']['mean']:.3f} deg, "
+                         f"{fb['pair_translation_m']['mean'] * 100:.1f} cm per pair")
+        if warp:
+            parts.append(f"warp error lidar poses / identity: mean {warp['ratio_mean']:.2f}, "
+                         f"worst {warp['ratio_max']:.2f}, better on {warp['pairs_better']} of {warp['pairs']} pairs")
+        print("; ".join(parts), file=sys.stderr)
     return report

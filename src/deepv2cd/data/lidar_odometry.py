@@ -195,19 +195,27 @@ def evo_trajectory_errors(reference: np.ndarray, estimate: np.ndarray) -> dict:
         reference, estimate: world-to-camera poses ``[N, 4, 4]``.
 
     Returns:
-        ``{"ate_m": ..., "rpe_m": ..., "rpe_deg": ...}``, or ``{}`` when ``evo`` is not installed.
+        ``{"ate_m", "ate_alignment", "rpe_m", "rpe_deg"}`` (alignment ``"se3"``, or ``"origin"`` where the
+        camera centres lie on a line and no SE(3) fit is unique), or ``{}`` when ``evo`` is not installed.
     """
     try:
         from evo.core import metrics
+        from evo.core.geometry import GeometryException
         from evo.core.trajectory import PosePath3D
     except ImportError:
         return {}
     ref = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(reference, dtype=np.float64))))
     est = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(estimate, dtype=np.float64))))
-    est.align(ref, correct_scale=False)
+    try:
+        est.align(ref, correct_scale=False)
+        alignment = "se3"
+    except GeometryException:
+        # camera centres on a line (or standing still): no unique SE(3) fit, align the first poses
+        est.align_origin(ref)
+        alignment = "origin"
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est))
-    out = {"ate_m": float(ape.get_statistic(metrics.StatisticsType.rmse))}
+    out = {"ate_m": float(ape.get_statistic(metrics.StatisticsType.rmse)), "ate_alignment": alignment}
     for relation, key in ((metrics.PoseRelation.translation_part, "rpe_m"),
                           (metrics.PoseRelation.rotation_angle_deg, "rpe_deg")):
         rpe = metrics.RPE(relation, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)

@@ -50,6 +50,9 @@ def test_known_rotation_and_direction_errors():
     tp = np.stack([pred[j, :3, 3].numpy() for j in (1, 2)])
     s = np.sum(tg * tp) / np.sum(tp * tp)
     np.testing.assert_allclose(e["trans_m"][0].numpy(), np.linalg.norm(tg - s * tp, axis=1), rtol=1e-12)
+    # identity poses: their rotation error is the angle of the true motion itself
+    identity = pose_errors(torch.eye(4, dtype=torch.float64).repeat(1, 3, 1, 1), gt[None])
+    np.testing.assert_allclose(e["identity_rot_deg"].numpy(), identity["rot_deg"].numpy(), atol=1e-9)
     m = pose_metrics(pred[None], gt[None])
     assert m["frames"] == 2
     assert m["rot_deg"] == pytest.approx(1.5, abs=1e-6)

@@ -6,6 +6,7 @@ from .folder import ImageFolder as ImageFolder  # re-exported
 from .kitti import KITTIRaw as KITTIRaw  # re-exported
 from .kitti2015 import KITTI2015 as KITTI2015  # re-exported
 from .synthdrive import SynthDrive as SynthDrive  # re-exported
+from .tum import TUMRGBD as TUMRGBD  # re-exported
 from .vkitti2 import VKITTI2 as VKITTI2  # re-exported
 
 __all__ = ["Clip", "collate"]

@@ -143,8 +143,8 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         parts = [f"{target}: {len(frames)} poses"]
         fb, warp = report.get("forward_backward"), report.get("warp_check")
         if fb:
-            parts.append(f"path {fb['path_length_m']:.2f} m; forward/backward {fb['pair_rotation_deg']['mean']:.3f} deg, "
-                         f"{fb['pair_translation_m']['mean'] * 100:.1f} cm per pair")
+            rot, trans = fb["pair_rotation_deg"]["mean"], fb["pair_translation_m"]["mean"] * 100
+            parts.append(f"path {fb['path_length_m']:.2f} m; forward/backward {rot:.3f} deg, {trans:.1f} cm per pair")
         if warp:
             parts.append(f"warp error lidar poses / identity: mean {warp['ratio_mean']:.2f}, "
                          f"worst {warp['ratio_max']:.2f}, better on {warp['pairs_better']} of {warp['pairs']} pairs")

@@ -71,6 +71,13 @@ def _cityscapes(req: DataRequest) -> Dataset:
     return Cityscapes(_need_root(req), split=req.split, split_file=req.split_file, frames=req.frames, size=req.size)
 
 
+def _tum(req: DataRequest) -> Dataset:
+    from .tum import TUMRGBD
+
+    # TUM RGB-D has no splits: the sequences under the root are the set
+    return TUMRGBD(_need_root(req), frames=req.frames, size=req.size, **req.options)
+
+
 def _need_root(req: DataRequest) -> str:
     if not req.root:
         raise ValueError(f"--root: the data set {req.name!r} needs its root folder")
@@ -87,6 +94,7 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
     "kitti-raw": lambda r: _kitti_eigen(r, "velodyne"),
     "kitti2015": _kitti2015,
     "cityscapes": _cityscapes,
+    "tum-rgbd": _tum,
 }
 
 
@@ -94,7 +102,8 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
 _KITTI_OPTIONS = ("poses", "poses_root", "clamp_to_split")
 OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",),
                                       "kitti-eigen": _KITTI_OPTIONS, "kitti-eigen-improved": _KITTI_OPTIONS,
-                                      "kitti-raw": _KITTI_OPTIONS}
+                                      "kitti-raw": _KITTI_OPTIONS,
+                                      "tum-rgbd": ("stride", "keyframe_step", "intrinsics", "max_difference")}
 # options that change only how training clips are drawn; validation and evaluation leave them out
 TRAINING_ONLY_OPTIONS = ("speed",)
 

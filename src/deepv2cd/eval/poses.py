@@ -6,6 +6,8 @@ For every frame j of a clip the motion from the keyframe is compared, ``G_j = g_
 - ``rot_deg``: the geodesic angle of ``R_gt^T R_pred`` in degrees;
 - ``trans_dir_deg``: the angle between the translation vectors (undefined, NaN, when either is
   shorter than 1 mm: a camera that does not move has no direction);
+- ``identity_rot_deg``: the rotation of the ground-truth motion itself, which is the rotation error
+  of identity poses (the baseline a method must beat on a slow drive);
 - ``trans_m``: the translation error in metres after **one least-squares scale per clip**,
   ``s = sum_j <t_gt_j, t_pred_j> / sum_j |t_pred_j|^2``, ``|t_gt_j - s t_pred_j|``. A monocular
   method knows its translation only up to scale; one factor per clip (DeepV2D fits one per frame
@@ -32,7 +34,8 @@ def pose_errors(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict[str, t
         gt_poses: same shape, ground truth.
 
     Returns:
-        ``{"rot_deg", "trans_dir_deg", "trans_m"}``, each ``[B, N - 1]`` float64, and ``"scale"``
+        ``{"rot_deg", "trans_dir_deg", "trans_m", "identity_rot_deg"}``, each ``[B, N - 1]`` float64,
+        and ``"scale"``
         ``[B]`` (the per-clip least-squares factor applied to the predicted translations).
 
     Example:
@@ -67,14 +70,15 @@ def pose_errors(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict[str, t
     denom = (t_pred**2).sum(dim=(-1, -2))
     scale = torch.where(denom > 0, dot.sum(-1) / denom.clamp_min(1e-300), torch.zeros_like(denom))
     trans = (t_gt - scale[:, None, None] * t_pred).norm(dim=-1)
-    return {"rot_deg": rot, "trans_dir_deg": direction, "trans_m": trans, "scale": scale}
+    identity = torch.rad2deg(rotation_angle(rel_gt))
+    return {"rot_deg": rot, "trans_dir_deg": direction, "trans_m": trans, "identity_rot_deg": identity, "scale": scale}
 
 
 def pose_metrics(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict:
     """Mean pose errors over every non-key frame of every clip (NaN directions are skipped).
 
     Returns:
-        ``{"rot_deg", "trans_dir_deg", "trans_m", "frames"}``, and ``"per_frame"``: the same means
+        ``{"rot_deg", "trans_dir_deg", "trans_m", "identity_rot_deg", "frames"}``, and ``"per_frame"``: the same means
         for each frame index ``1 .. N - 1`` separately.
     """
     e = pose_errors(pred_poses, gt_poses)
@@ -84,17 +88,19 @@ def pose_metrics(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict:
 def summarize_pose_errors(errors: list[dict[str, torch.Tensor]]) -> dict:
     """Means of several :func:`pose_errors` results (clips of the same length, or a flat mean otherwise)."""
     out: dict = {}
-    keys = ("rot_deg", "trans_dir_deg", "trans_m")
+    keys = ("rot_deg", "trans_dir_deg", "trans_m", "identity_rot_deg")
     if not errors:
         return {**{k: float("nan") for k in keys}, "frames": 0, "per_frame": {}}
     for k in keys:
+        if not all(k in e for e in errors):
+            continue
         flat = torch.cat([e[k].reshape(-1) for e in errors])
         out[k] = _nanmean(flat)
     out["frames"] = int(sum(e["rot_deg"].numel() for e in errors))
     lengths = {e["rot_deg"].shape[-1] for e in errors}
     out["per_frame"] = {}
     if len(lengths) == 1:
-        for k in keys:
+        for k in (k for k in keys if k in out):
             stacked = torch.cat([e[k].reshape(-1, e[k].shape[-1]) for e in errors])
             out["per_frame"][k] = [_nanmean(stacked[:, j]) for j in range(stacked.shape[1])]
     return out

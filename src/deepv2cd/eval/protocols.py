@@ -187,6 +187,12 @@ PROTOCOLS: dict[str, Protocol] = {
         reference="KITTI 2015 training split, disp_occ_0 ground truth, obj_map moving objects; crop as on KITTI Eigen",
         notes=(_KITTI_NOTE,),
     ),
+    "tum-rgbd": Protocol(
+        "tum-rgbd", max_depth=10.0,
+        reference="TUM RGB-D: Kinect depth (value / 5000) at native resolution, no crop, cap 10 m; "
+                  "motion-capture poses associated as TUM's tools do",
+        notes=("prediction resized bilinearly to the native depth map",),
+    ),
     "cityscapes": Protocol(
         "cityscapes", crop="cityscapes",
         reference="Manydepth's Cityscapes protocol (evaluate_depth.py): bottom 25 % cropped, centre region, cap 80 m",

@@ -102,6 +102,8 @@ def poses_table(results: dict) -> tuple[list[str], list[list[str]]] | None:
                "frames"]
     rows = [[model_label(results), fmt(poses.get("rot_deg")), fmt(poses.get("trans_dir_deg")),
              fmt(poses.get("trans_m")), fmt(poses.get("frames"))]]
+    if poses.get("identity_rot_deg") is not None:
+        rows.append(["identity poses", fmt(poses["identity_rot_deg"]), "-", "-", fmt(poses.get("frames"))])
     return headers, rows
 
 
@@ -158,9 +160,9 @@ def main_table(results: dict) -> str:
     sp_headers, sp_rows = sparsification_table(results)
     if sp_rows:
         out.append(text_table(sp_headers, sp_rows))
-    calibration = calibration_table(results)
-    if calibration:
-        out.append(text_table(*calibration))
+    for table in (calibration_table(results), poses_table(results)):
+        if table:
+            out.append(text_table(*table))
     return "\n\n".join(out)
 
 

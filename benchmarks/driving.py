@@ -1,0 +1,153 @@
+"""The driving models side by side: SynthDrive test, the real KITTI drive's validation frames, the demo clips.
+
+For each checkpoint (DeepV2cD and the DeepV2D baseline, before and after each real stage):
+
+- SynthDrive's fixed test split (dense ground truth, per-image median scaling, cap 80 m): the
+  seven depth metrics, AUSE of sigma and of the entropy, sigma's calibration;
+- the real drive's validation frames (``configs/splits/kitti_traffic_val.txt``: KITTI raw layout,
+  raw velodyne ground truth, Garg crop, median scaling, cap 80 m, the protocol of the Eigen split):
+  depth metrics, sparsification (sigma vs entropy vs random vs oracle), calibration, and pose errors
+  against the lidar poses with the identity poses' rotation error beside them;
+- the KITTI demo clips of ``../shared/data/real``: the warp error with the predicted depth and
+  poses over the one with identity poses, and how much the translations lie along the optical axis.
+
+    python benchmarks/driving.py --checkpoint NAME=PATH [--checkpoint NAME=PATH ...] \\
+        [--poses-root runs/kitti_poses] [--out benchmarks/results/driving]
+
+Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data"
+REAL_DRIVE = SHARED / "real_kitti_traffic"
+VAL_SPLIT = ROOT / "configs" / "splits" / "kitti_traffic_val.txt"
+
+
+def _depth_block(results: dict) -> dict:
+    sparse = results["sparsification"]
+    out = {k: results["depth"][k] for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
+    for name in ("sigma", "entropy", "random", "oracle"):
+        if sparse.get(name):
+            out[f"ause_{name}"] = sparse[name]["abs_rel"]["ause"]
+    cal = results.get("calibration") or {}
+    if cal:
+        out["calibration_error"] = cal["calibration_error"]
+        out["sigma_scale"] = cal["sigma_scale"]
+        out["coverage"] = {k: v["observed"] for k, v in cal["coverage"].items()}
+    poses = results.get("poses") or {}
+    for k in ("rot_deg", "identity_rot_deg", "trans_dir_deg", "trans_m"):
+        if k in poses:
+            out[f"pose_{k}"] = poses[k]
+    out["images"] = results["count"]
+    return out
+
+
+def evaluate_checkpoint(path: str, poses_root: str, out_dir: Path | None) -> dict:
+    from deepv2cd.data.registry import DataRequest, build_dataset
+    from deepv2cd.eval import evaluate
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(path).eval()
+    cfg = model.config
+    size = (cfg.height, cfg.width)
+    row: dict = {"checkpoint": path, "size": list(size)}
+    synth = build_dataset(DataRequest(name="synthdrive", split="test", frames=cfg.frames, size=size))
+    row["synthdrive_test"] = _depth_block(evaluate(model, synth, "synthdrive", None, progress=False, report=False))
+    if REAL_DRIVE.is_dir():
+        real = build_dataset(DataRequest(name="kitti-raw", root=str(REAL_DRIVE), split="test",
+                                         split_file=str(VAL_SPLIT), frames=cfg.frames, size=size,
+                                         options={"poses_root": poses_root}))
+        folder = None if out_dir is None else out_dir / f"real_{Path(path).name}"
+        row["real_val"] = _depth_block(evaluate(model, real, "kitti-raw", folder, progress=False, overwrite=True))
+    demos = sorted(p for p in (SHARED / "real").glob("kitti_*") if p.is_dir())
+    row["demo_clips"] = {}
+    for clip in demos:
+        row["demo_clips"][clip.name] = demo_clip(model, clip)
+    return row
+
+
+def demo_clip(model, folder_path: Path) -> dict:
+    """Warp error ratio (predicted / identity poses) and the neighbours' axial share on a real clip."""
+    from deepv2cd.data import ImageFolder
+    from deepv2cd.predict import camera_motion, photometric_error
+
+    folder = ImageFolder(folder_path, size=(model.config.height, model.config.width))
+    images = folder.images()
+    pred = model.predict(images, folder.intrinsics, keyframe=0)
+    photo = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
+    motion = camera_motion(pred.poses[0], keyframe=0)
+    return {"warp_vs_identity": photo["predicted"] / photo["identity"],
+            "axial_mean": sum(m["axial"] for m in motion) / len(motion), "axial_min": min(m["axial"] for m in motion),
+            "rotation_max_deg": max(m["rotation_deg"] for m in motion)}
+
+
+def _f(v, digits=3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def markdown(rows: dict) -> str:
+    lines = ["# Driving models", "",
+             "SynthDrive test: 64 clips, dense ground truth, per-image median scaling, (0.001, 80) m. "
+             "Real: the KITTI raw drive `real_kitti_traffic`, validation frames 60-77, raw velodyne, Garg crop, "
+             "median scaling, (0.001, 80) m; poses against the lidar poses (`deepv2cd lidar-poses`). "
+             "Demo: KITTI clips of DeepV2D's demo folder, warp error with the predicted depth and poses / with "
+             "identity poses (< 1 is better), |t_z| / |t| of the neighbours.", "",
+             "| model | SD abs rel | SD AUSE σ / ent. | SD cal. err. | real abs rel | real δ1 | real AUSE σ / ent. / "
+             "rand. | real cal. err. | real rot ° (identity) | real t dir ° | demo warp / id. | demo axial |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        sd, real = r["synthdrive_test"], r.get("real_val", {})
+        demo = r["demo_clips"]
+        warp = " / ".join(_f(d["warp_vs_identity"], 2) for d in demo.values()) or "-"
+        axial = " / ".join(_f(d["axial_mean"], 2) for d in demo.values()) or "-"
+        lines.append(
+            f"| {name} | {_f(sd['abs_rel'])} | {_f(sd.get('ause_sigma'), 4)} / {_f(sd.get('ause_entropy'), 4)} | "
+            f"{_f(sd.get('calibration_error'))} | {_f(real.get('abs_rel'))} | {_f(real.get('a1'))} | "
+            f"{_f(real.get('ause_sigma'), 4)} / {_f(real.get('ause_entropy'), 4)} / {_f(real.get('ause_random'), 4)} | "
+            f"{_f(real.get('calibration_error'))} | {_f(real.get('pose_rot_deg'), 2)} "
+            f"({_f(real.get('pose_identity_rot_deg'), 2)}) | {_f(real.get('pose_trans_dir_deg'), 1)} | "
+            f"{warp} | {axial} |")
+    lines += ["", "Calibration (fraction of pixels with |e| <= k sigma; Laplace: 39.3 / 63.2 / 86.5 / 95.0 %):", ""]
+    for name, r in rows.items():
+        for split in ("synthdrive_test", "real_val"):
+            cov = r.get(split, {}).get("coverage")
+            if cov:
+                lines.append(f"- {name}, {split}: " + " / ".join(f"{100 * v:.1f} %" for v in cov.values())
+                             + f"; sigma x {r[split]['sigma_scale']:.2f} would calibrate its median")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", action="append", required=True, metavar="NAME=PATH")
+    p.add_argument("--poses-root", default=str(ROOT / "runs" / "kitti_poses"))
+    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "driving"))
+    p.add_argument("--reports", default=None, help="folder for the real frames' eval reports (default: none)")
+    args = p.parse_args(argv)
+    from deepv2cd.utils.atomic import atomic_write_text
+
+    rows = {}
+    out = Path(args.out)
+    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    for item in args.checkpoint:
+        name, _, path = item.partition("=")
+        if not path:
+            raise SystemExit(f"--checkpoint: expected NAME=PATH, got {item!r}")
+        rows[name] = evaluate_checkpoint(path, args.poses_root, Path(args.reports) if args.reports else None)
+        print(f"{name}: " + json.dumps({k: v for k, v in rows[name].items() if k != "checkpoint"}), file=sys.stderr)
+    merged = {**previous.get("models", {}), **rows}
+    atomic_write_text(out.with_suffix(".json"), json.dumps({"models": merged}, indent=1) + "\n")
+    atomic_write_text(out.with_suffix(".md"), markdown(merged))
+    print(markdown(merged))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,131 @@
+"""TUM RGB-D reader: TUM's association rule, the layout's encodings, intrinsics, clear errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from fixtures.tum import SPEED, WALL, write_tum_sequence
+from PIL import Image
+
+from deepv2cd.data.tum import TUM_INTRINSICS, TUMRGBD, associate, read_file_list
+
+
+def tum_associate_reference(first: dict, second: dict, offset: float, max_difference: float) -> list:
+    """TUM's associate.py, as its text describes it: every close pair, closest first, each stamp once."""
+    first_keys, second_keys = list(first), list(second)
+    potential = sorted((abs(a - (b + offset)), a, b) for a in first_keys for b in second_keys
+                       if abs(a - (b + offset)) < max_difference)
+    matches = []
+    for _, a, b in potential:
+        if a in first_keys and b in second_keys:
+            first_keys.remove(a)
+            second_keys.remove(b)
+            matches.append((a, b))
+    return sorted(matches)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_association_is_tums_rule(seed):
+    rng = np.random.default_rng(seed)
+    a = np.round(np.cumsum(rng.uniform(0.01, 0.05, 200)), 4)
+    b = np.round(np.sort(rng.uniform(0, a[-1], 150)), 4)
+    offset = float(rng.uniform(-0.01, 0.01))
+    expected = tum_associate_reference(dict.fromkeys(a.tolist()), dict.fromkeys(b.tolist()), offset, 0.02)
+    assert associate(a, b, offset=offset, max_difference=0.02) == expected
+    assert len(expected) > 20
+
+
+def test_sequence_reads_into_clips_with_the_known_motion_and_depth(tmp_path):
+    seq = tmp_path / "rgbd_dataset_freiburg1_fixture"
+    info = write_tum_sequence(seq, frames=12)
+    data = TUMRGBD(seq, frames=3, size=(24, 32), stride=2)
+    assert len(data) == 12
+    clip = data[5]
+    assert clip.meta["frames"] == [5, 3, 7]
+    # TUM's fr1 intrinsics are for 640 x 480 frames: scaled by 20 to the 32 x 24 model input
+    fx, fy, cx, cy = TUM_INTRINSICS["fr1"]
+    np.testing.assert_allclose(clip.intrinsics.numpy(), [fx / 20, fy / 20, (cx + 0.5) / 20 - 0.5,
+                                                         (cy + 0.5) / 20 - 0.5], rtol=1e-6)
+    assert clip.meta["intrinsics_source"] == "published fr1"
+    # depth: value / 5000, the hole stays 0
+    eval_depth = clip.meta["eval_depth"]
+    assert eval_depth.shape == info["size"] and float(eval_depth[10, 10]) == pytest.approx(WALL)
+    assert float(eval_depth[0, 0]) == 0.0 and clip.depth.shape == (24, 32)
+    # poses: world-to-camera relative to the keyframe, camera moving along +x at SPEED
+    t = np.array(clip.meta["timestamps"])
+    for j in (1, 2):
+        expected_x = -SPEED * (t[j] - t[0])  # g_j inv(g_0) translates by -(c_j - c_0)
+        assert float(clip.poses[j, 0, 3]) == pytest.approx(expected_x, abs=SPEED * 0.006)
+    assert torch.allclose(clip.poses[:, :3, :3], torch.eye(3).expand(3, 3, 3), atol=1e-6)
+
+
+def test_intrinsics_file_and_explicit_values_win(tmp_path):
+    seq = tmp_path / "rgbd_dataset_freiburg3_fixture"
+    write_tum_sequence(seq, frames=4)
+    assert TUMRGBD(seq, size=None)[0].meta["intrinsics_source"] == "published fr3"
+    (seq / "intrinsics.txt").write_text("100 101 31.5 23.5\n")
+    clip = TUMRGBD(seq, size=None)[0]
+    np.testing.assert_allclose(clip.intrinsics.numpy(), [100, 101, 31.5, 23.5])
+    assert TUMRGBD(seq, size=None, intrinsics=(50, 50, 32, 24))[0].intrinsics[0] == 50
+    with pytest.raises(ValueError, match="fx, fy, cx, cy"):
+        TUMRGBD(seq, intrinsics=(50, 50, 32))
+
+
+def test_folder_of_sequences_and_list_files(tmp_path):
+    write_tum_sequence(tmp_path / "a", frames=4)
+    write_tum_sequence(tmp_path / "b", frames=6, seed=1)
+    data = TUMRGBD(tmp_path, frames=2, keyframe_step=2)
+    assert len(data) == 2 + 3 and {data[0].meta["sequence"], data[4].meta["sequence"]} == {"a", "b"}
+    listing = read_file_list(tmp_path / "a" / "rgb.txt")
+    assert len(listing) == 4 and all(v[0].startswith("rgb/") for v in listing.values())
+
+
+def test_bad_sequences_fail_with_one_clear_error(tmp_path):
+    seq = tmp_path / "seq"
+    write_tum_sequence(seq, frames=4)
+    with pytest.raises(FileNotFoundError, match="TUM RGB-D folder not found"):
+        TUMRGBD(tmp_path / "nothing")
+    (seq / "groundtruth.txt").rename(seq / "gt.bak")
+    with pytest.raises(FileNotFoundError, match="groundtruth.txt: missing"):
+        TUMRGBD(seq)
+    (seq / "gt.bak").rename(seq / "groundtruth.txt")
+    # depth stamps a second late: nothing can be associated
+    late = tmp_path / "late"
+    write_tum_sequence(late, frames=4, depth_delay=1.0)
+    with pytest.raises(ValueError, match="no time stamp of rgb.txt has one of depth.txt within 0.02 s"):
+        TUMRGBD(late)
+    # an 8-bit depth PNG, and a depth map of another size
+    first_depth = sorted((seq / "depth").glob("*.png"))[0]
+    Image.fromarray(np.zeros((48, 64), np.uint8)).save(first_depth)
+    with pytest.raises(ValueError, match="expected a 16-bit single-channel PNG"):
+        TUMRGBD(seq)[0]
+    Image.fromarray(np.zeros((24, 64), np.uint16)).save(first_depth)
+    with pytest.raises(ValueError, match="depth map of size 64x24, the colour frames are 64x48"):
+        TUMRGBD(seq)[0]
+    (seq / "rgb.txt").write_text("# nothing\n")
+    with pytest.raises(ValueError, match="lists no frames"):
+        TUMRGBD(seq)
+
+
+def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    from deepv2cd.cli import main
+
+    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-cpu-synthdrive"
+    seq = tmp_path / "rgbd_dataset_freiburg2_fixture"
+    write_tum_sequence(seq, frames=6)
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq), "--limit", "2",
+                 "--data-option", "stride=2", "--out", str(out), "--no-report", "--no-progress"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["protocol"]["max_depth"] == 10.0 and metrics["count"] == 2
+    # every native pixel with depth is evaluated: the frame minus the 4 x 4 hole, twice
+    assert metrics["calibration"]["pixels"] == 2 * (48 * 64 - 16)
+    assert 0 < metrics["depth"]["abs_rel"] < 1
+    assert metrics["poses"]["frames"] == 2 * 4
+    assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq),
+                 "--data-option", "stride", "--out", str(tmp_path / "e2")]) == 2
+    assert "--data-option: expected KEY=VALUE" in capsys.readouterr().err

@@ -164,8 +164,15 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
         export_latest(tmp_path / "nothing", tmp_path / "x")
     # a new run can start from those weights (sequential data sets as separate runs)
     follow = load_config(make_config([{**JOINT, "steps": 1}], init=str(path)))
-    start = Trainer(follow, tmp_path / "follow", show_progress=False).model.state_dict()
+    follower = Trainer(follow, tmp_path / "follow", show_progress=False)
+    start = follower.model.state_dict()
     assert all(torch.equal(v, start[k]) for k, v in model.state_dict().items())
+    # the finished model's record carries the record of the weights it started from
+    from deepv2cd.train.state import training_lineage
+
+    record = DeepV2cD.from_pretrained(follower.run()).training_record
+    assert record["init"]["path"] == str(path) and record["init"]["training"]["steps"] == 2
+    assert [r["steps"] for r in training_lineage(record)] == [2, 1]
     other = load_config(make_config([{**JOINT, "steps": 1}], init=str(path), model={"frames": 4}))
     with pytest.raises(ValueError, match="another model configuration.*differs in frames"):
         Trainer(other, tmp_path / "other", show_progress=False)

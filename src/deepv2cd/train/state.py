@@ -204,3 +204,28 @@ def export_latest(run_dir: str | os.PathLike, path: str | os.PathLike, record: d
     }
     model.save(path, record=full)
     return Path(path)
+
+
+def training_lineage(record: dict | None) -> list[dict]:
+    """Every run that made a checkpoint, oldest first, from its training record.
+
+    A run started from ``init`` keeps the record of the checkpoint it started from under
+    ``"init"``; a record assembled from several runs keeps them under ``"runs"``. This flattens
+    both into one list of run records (each without its ``"init"``), so that the shipped weights'
+    JSON can list every command, configuration, step count, wall time and validation history.
+
+    Example:
+        >>> first = {"command": "a", "steps": 10}
+        >>> second = {"command": "b", "steps": 5, "init": {"path": "x", "training": first}}
+        >>> [r["command"] for r in training_lineage(second)]
+        ['a', 'b']
+    """
+    if not record:
+        return []
+    if "runs" in record:
+        return [dict(r) for r in record["runs"]]
+    previous = training_lineage((record.get("init") or {}).get("training"))
+    this = {k: v for k, v in record.items() if k != "init"}
+    if record.get("init"):
+        this["init_path"] = record["init"].get("path")
+    return [*previous, this]

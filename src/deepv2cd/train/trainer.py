@@ -139,6 +139,8 @@ class Trainer:
                 raise ValueError(f"init: {config.init} has another model configuration than this run's model "
                                  f"(differs in {', '.join(other)}; only height and width may differ)")
             self.model.load_state_dict(start.state_dict())
+            # the weights' history travels with them: the new record holds the one it started from
+            self._init_record = {"path": str(config.init), "training": start.training_record}
         self.model = self.model.to(self.info.device)
         from ..models.precision import resolve_precision
 
@@ -389,6 +391,8 @@ class Trainer:
             "torch": torch.__version__,
             "precision": self.precision,
         }
+        if getattr(self, "_init_record", None):
+            record["init"] = self._init_record
         self.model.save(self.paths.model, record=record)
         return self.paths.model
 

@@ -40,3 +40,22 @@ def test_data_options_reach_the_training_split_and_are_checked():
         load_config_dict({"stages": [{**stage, "data": "kitti2015", "root": "x"}]})
     with pytest.raises(ValueError, match=r"data_options\.colour"):
         build_dataset(DataRequest(name="synthdrive", options={"colour": 1}))
+
+
+def test_a_stage_mixes_data_sets_for_training_only(tmp_path):
+    from deepv2cd.train.config import load_config_dict
+    from deepv2cd.train.trainer import Trainer
+
+    stage = {"name": "s", "steps": 1, "data": "synthdrive", "train_clips": 2,
+             "mix": [{"data": "synthdrive-lidar", "train_clips": 3}]}
+    config = load_config_dict({"model": {"preset": "cpu", "height": 32, "width": 96}, "stages": [stage]})
+    trainer = Trainer(config, tmp_path / "run", show_progress=False)
+    train = trainer._dataset(config.stages[0], "train", 2)
+    assert len(train) == 5
+    # the first two clips are the stage's own (dense), the other three the simulated lidar's (sparse)
+    assert (train[0].depth > 0).float().mean() > 0.5 and (train[4].depth > 0).float().mean() < 0.3
+    assert len(trainer._dataset(config.stages[0], "val", 4)) == 4
+    with pytest.raises(ValueError, match=r"stages\.0\.mix\.0: unknown key"):
+        load_config_dict({"stages": [{**stage, "mix": [{"data": "synthdrive", "clips": 1}]}]})
+    with pytest.raises(ValueError, match=r"stages\.0\.mix\.0\.data: unknown data set 'nope'"):
+        load_config_dict({"stages": [{**stage, "mix": [{"data": "nope"}]}]})

@@ -38,6 +38,9 @@ REMOVED = {
 }
 
 
+MIX_KEYS = ("data", "root", "split_file", "data_options", "train_clips")
+
+
 @dataclass
 class StageConfig:
     """One training stage.
@@ -78,6 +81,11 @@ class StageConfig:
             "batch-shift"): ``"train"`` (batch statistics, parameters trained), ``"frozen"``
             (running statistics, parameters not trained) or ``"auto"``: trained in motion stages,
             frozen in joint stages (DeepV2D's ``bn_is_training``).
+        mix: more training data drawn from in the same stage, a list of ``{data, root, split_file,
+            data_options, train_clips}`` (only ``data`` required); their clips join the stage's own
+            (concatenated, shuffled together; ``train_clips`` sets each one's share), e.g. real
+            frames with some synthetic ones so that fine-tuning on one drive does not forget the
+            rest. Validation stays on the stage's own data.
         mode: ``"supervised"`` or ``"semi"`` (photometric + pose losses, no depth ground truth).
     """
 
@@ -101,6 +109,7 @@ class StageConfig:
     gt_depth_decay_steps: int | None = None
     pose_noise: tuple[float, ...] = (0.01, 0.01, 0.05, 0.005, 0.02, 0.005)
     motion_bn: str = "auto"
+    mix: list[dict] = field(default_factory=list)
     mode: str = "supervised"
 
     @property
@@ -122,12 +131,26 @@ class StageConfig:
             raise ValueError(f"{where}: steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if len(self.pose_noise) != 6:
             raise ValueError(f"{where}.pose_noise: expected 6 values [v, w], got {list(self.pose_noise)}")
-        from ..data.registry import check_options
+        from ..data.registry import DATASETS, check_options
 
         try:
             check_options(self.data, self.data_options)
         except ValueError as exc:
             raise ValueError(f"{where}.{exc}") from None
+        for i, extra in enumerate(self.mix):
+            here = f"{where}.mix.{i}"
+            if not isinstance(extra, dict) or "data" not in extra:
+                raise ValueError(f"{here}: expected {{data: NAME, ...}}, got {extra!r}")
+            unknown = set(extra) - set(MIX_KEYS)
+            if unknown:
+                raise ValueError(f"{here}: unknown key(s) {sorted(unknown)}; expected {', '.join(MIX_KEYS)}")
+            if extra["data"] not in DATASETS:
+                raise ValueError(f"{here}.data: unknown data set {extra['data']!r}; "
+                                 f"choose one of {', '.join(DATASETS)}")
+            try:
+                check_options(extra["data"], extra.get("data_options") or {})
+            except ValueError as exc:
+                raise ValueError(f"{here}.{exc}") from None
         for name in ("lr_decay_at",):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSampler
 
 from ..data.clip import collate
 from ..data.registry import TRAINING_ONLY_OPTIONS, DataRequest, build_dataset
@@ -184,7 +184,13 @@ class Trainer:
         split_file = stage.val_split_file if split != "train" and stage.val_split_file else stage.split_file
         req = DataRequest(name=stage.data, root=stage.root, split=split, split_file=split_file,
                           frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit, options=options)
-        return build_dataset(req)
+        if split != "train" or not stage.mix:
+            return build_dataset(req)
+        extra = [build_dataset(DataRequest(name=m["data"], root=m.get("root"), split="train",
+                                           split_file=m.get("split_file"), frames=cfg.frames,
+                                           size=(cfg.height, cfg.width), limit=m.get("train_clips"),
+                                           options=dict(m.get("data_options") or {}))) for m in stage.mix]
+        return ConcatDataset([build_dataset(req), *extra])
 
     def _writer(self):
         if self.writer is None and self.info.is_main:

@@ -129,3 +129,31 @@ def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
     assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq),
                  "--data-option", "stride", "--out", str(tmp_path / "e2")]) == 2
     assert "--data-option: expected KEY=VALUE" in capsys.readouterr().err
+
+
+def test_written_sequences_read_back_exactly(tmp_path):
+    from deepv2cd.data import SynthDrive
+    from deepv2cd.data.tum_writer import MAX_TUM_DEPTH, write_tum_sequence
+
+    clip = SynthDrive(num_clips=1, frames=5, size=(48, 64), seed=7)[0]
+    n = clip.images.shape[0]
+    depth = clip.depth[None].repeat(n, 1, 1)
+    seq = write_tum_sequence(tmp_path / "drive", clip.images, depth, clip.poses, clip.intrinsics)
+    back = TUMRGBD(seq, frames=n, size=None, max_depth=20.0)  # above the 13.1 m the format holds
+    assert len(back) == n
+    first = back[n // 2]  # the middle keyframe's window holds every frame
+    assert first.meta["intrinsics_source"].endswith("intrinsics.txt")
+    np.testing.assert_allclose(first.intrinsics.numpy(), clip.intrinsics.numpy(), rtol=1e-6)
+    order = first.meta["frames"]
+    g = clip.poses.double().numpy()
+    expected = np.stack([g[k] @ np.linalg.inv(g[order[0]]) for k in order])
+    np.testing.assert_allclose(first.poses.numpy(), expected, atol=1e-5)
+    assert torch.equal(first.images, clip.images[order].round())
+    # depth: 1/5000 m steps, beyond 13.1 m (TUM's 16-bit range) stored as "no depth"
+    z, z_back = clip.depth, first.meta["eval_depth"]
+    near = (z > 0) & (z <= MAX_TUM_DEPTH)
+    assert (z_back[near] - z[near]).abs().max() <= 0.5 / 5000 + 1e-6
+    assert (z_back[~near] == 0).all() and near.any() and (~near).any()
+    with pytest.raises(ValueError, match="depth: expected"):
+        write_tum_sequence(tmp_path / "bad", clip.images, depth[:2], clip.poses, clip.intrinsics)
+    assert not (tmp_path / "bad").exists()

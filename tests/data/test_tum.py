@@ -126,6 +126,8 @@ def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
     assert metrics["calibration"]["pixels"] == 2 * (48 * 64 - 16)
     assert 0 < metrics["depth"]["abs_rel"] < 1
     assert metrics["poses"]["frames"] == 2 * 4
+    trajectory = json.loads((out / "trajectory.json").read_text())["sequences"]["rgbd_dataset_freiburg2_fixture"]
+    assert trajectory["frames"] == 3 and trajectory["ate_m"] >= 0 and trajectory["identity_rpe_deg"] < 1e-6
     assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq),
                  "--data-option", "stride", "--out", str(tmp_path / "e2")]) == 2
     assert "--data-option: expected KEY=VALUE" in capsys.readouterr().err

@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split-file", default=None, help="split file overriding the data set's default test split")
     p.add_argument("--out", default=None, help="output folder (default: eval_<data>)")
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first K clips")
+    p.add_argument("--no-trajectory", action="store_true",
+                   help="tum-rgbd: skip the whole-sequence trajectory (ATE / RPE by evo, trajectory.json)")
+    p.add_argument("--trajectory-frames", type=int, default=300,
+                   help="tum-rgbd: frames of each sequence's trajectory, every stride-th (default 300)")
     p.add_argument("--data-option", action="append", default=[], metavar="KEY=VALUE",
                    help="a data-set option, e.g. poses_root=kitti_poses for kitti-raw (repeatable)")
     p.add_argument("--iterations", type=int, default=None, help="inference iterations (default: the model's)")
@@ -121,6 +125,27 @@ def _jsonable(value) -> bool:
         return False
 
 
+def _trajectories(model, dataset, out: Path, args) -> None:
+    """ATE / RPE of each TUM sequence's chained trajectory (evo), into ``OUT/trajectory.json``."""
+    import json
+
+    from ..eval.report import text_table
+    from ..eval.trajectory import sequence_trajectory, trajectory_errors
+    from ..utils.atomic import atomic_write_text
+
+    rows = {}
+    for s in range(len(dataset.sequences)):
+        seq = dataset.sequence_frames(s, max_frames=args.trajectory_frames)
+        poses = sequence_trajectory(model, seq["images"], seq["intrinsics"], iterations=args.iterations,
+                                    precision=args.precision)
+        rows[seq["name"]] = trajectory_errors(poses, seq["poses"])
+    atomic_write_text(out / "trajectory.json", json.dumps({"stride": dataset.stride, "sequences": rows}, indent=1))
+    headers = ["sequence", "frames", "ATE [m] (sim3)", "scale", "RPE [m]", "RPE [deg]", "identity RPE [deg]"]
+    print("\n" + text_table(headers, [[name, str(r["frames"]), f"{r['ate_m']:.3f}", f"{r['ate_scale']:.2f}",
+                                      f"{r['rpe_m']:.3f}", f"{r['rpe_deg']:.2f}", f"{r['identity_rpe_deg']:.2f}"]
+                                     for name, r in rows.items()]))
+
+
 def parse_data_options(items: list[str]) -> dict:
     """``["poses_root=x", "clamp_to_split=true"]`` -> ``{"poses_root": "x", "clamp_to_split": True}`` (YAML values).
 
@@ -179,6 +204,8 @@ def run(args) -> int:
                        model_info=model_description(model, str(stem)), run_info=run_info,
                        overwrite=args.overwrite, precision=args.precision)
     print(main_table(results))
+    if args.data == "tum-rgbd" and not args.no_trajectory:
+        _trajectories(model, dataset, Path(out), args)
     print(f"\nwrote {Path(out) / 'metrics.json'}" + ("" if args.no_report else f" and {Path(out) / 'report.html'}"),
           file=sys.stderr)
     return 0

@@ -263,6 +263,30 @@ class TUMRGBD(Dataset):
     def __len__(self) -> int:
         return len(self.samples)
 
+    def sequence_frames(self, index: int, max_frames: int | None = None) -> dict:
+        """Sequence ``index`` as one stream for trajectory evaluation, every ``stride``-th associated frame.
+
+        Returns:
+            ``{"name", "images" [T, 3, H, W], "intrinsics" [4], "poses" [T, 4, 4] world-to-camera
+            (world = first frame), "timestamps" [T]}`` at the data set's ``size``.
+        """
+        seq = self.sequences[index]
+        chosen = seq.frames[::self.stride][:max_frames]
+        images = [read_rgb(f.rgb) for f in chosen]
+        native = tuple(images[0].shape[-2:])
+        size = tuple(self.size) if self.size is not None else native
+        g = np.stack([f.pose for f in chosen])
+        return {"name": seq.folder.name, "images": resize_bilinear(torch.stack(images), size),
+                "intrinsics": self._intrinsics(seq, native, size),
+                "poses": torch.from_numpy(g @ np.linalg.inv(g[0])), "timestamps": [f.time for f in chosen]}
+
+    @staticmethod
+    def _intrinsics(seq: TUMSequence, native: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
+        K = torch.from_numpy(seq.intrinsics)
+        if seq.intrinsics_source.startswith("published"):
+            K = resize_intrinsics(K, TUM_SIZE, native)  # the published values are for 640 x 480 frames
+        return resize_intrinsics(K, native, size).float()
+
     def _window(self, k: int, length: int) -> list[int]:
         return [min(max(k + o * self.stride, 0), length - 1) for o in window_offsets(self.frames)]
 
@@ -281,10 +305,7 @@ class TUMRGBD(Dataset):
         eval_depth[eval_depth > self.max_depth] = 0.0
         size = tuple(self.size) if self.size is not None else native
         images_t = resize_bilinear(torch.stack(images), size)
-        K = torch.from_numpy(seq.intrinsics)
-        if seq.intrinsics_source.startswith("published"):
-            K = resize_intrinsics(K, TUM_SIZE, native)  # the published values are for 640 x 480 frames
-        intrinsics = resize_intrinsics(K, native, size).float()
+        intrinsics = self._intrinsics(seq, native, size)
         g = np.stack([f.pose for f in frames])
         poses = torch.from_numpy(g @ np.linalg.inv(g[0])).float()
         meta = {

@@ -21,4 +21,4 @@ stages:
      split_file: configs/splits/kitti_traffic_train.txt, val_split_file: configs/splits/kitti_traffic_val.txt,
      data_options: {poses_root: runs/kitti_poses, clamp_to_split: true},
      mix: [{data: synthdrive, train_clips: 55}],
-     steps: 400, batch_size: 2, lr_depth: 1.0e-4, lr_motion: 1.0e-5, pose_grad_after: 0}
+     steps: 400, batch_size: 2, lr_depth: 1.0e-4, lr_motion: 2.0e-5, pose_grad_after: 0}

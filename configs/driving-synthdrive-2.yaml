@@ -11,7 +11,7 @@ val_clips: 16
 log_every: 20
 threads: 1
 stages:
-  - {name: dense, kind: joint, data: synthdrive, train_clips: 1000, steps: 750, batch_size: 2,
+  - {name: dense, kind: joint, data: synthdrive, train_clips: 1000, steps: 600, batch_size: 2,
      lr_depth: 2.0e-4, lr_motion: 2.0e-5, pose_grad_after: 0}
-  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 200, batch_size: 2,
+  - {name: lidar, kind: joint, data: synthdrive-lidar, train_clips: 1000, steps: 150, batch_size: 2,
      lr_depth: 5.0e-5, lr_motion: 5.0e-6, pose_grad_after: 0}

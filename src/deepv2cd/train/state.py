@@ -229,3 +229,26 @@ def training_lineage(record: dict | None) -> list[dict]:
     if record.get("init"):
         this["init_path"] = record["init"].get("path")
     return [*previous, this]
+
+
+def release_record(record: dict, description: str, **extra) -> dict:
+    """The training record of a checkpoint to ship: every run of its lineage, with totals.
+
+    ``{"description", "runs": [...], "steps", "wall_time_s", "final_validation", **extra}``, where
+    ``runs`` is :func:`training_lineage` (each run's command, configuration, steps, wall time and
+    validation history) and the totals add them up.
+
+    Example:
+        >>> r = release_record({"steps": 5, "wall_time_s": 2.0, "init": {"training": {"steps": 10}}}, "a model")
+        >>> r["steps"], len(r["runs"]), r["wall_time_s"]
+        (15, 2, 2.0)
+    """
+    runs = training_lineage(record)
+    return {
+        "description": description,
+        "runs": runs,
+        "steps": int(sum(int(r.get("steps", 0)) for r in runs)),
+        "wall_time_s": round(float(sum(float(r.get("wall_time_s", 0.0)) for r in runs)), 1),
+        "final_validation": runs[-1].get("final_validation") if runs else None,
+        **extra,
+    }

@@ -443,3 +443,21 @@ def test_the_trajectory_is_in_time_order_with_a_middle_keyframe(tmp_path, fake_c
     # the camera moves forward along the path in time order: centres' z grows
     centres_z = [-(p[:, :3].T @ p[:, 3])[2] for p in kitti]
     assert all(b > a for a, b in zip(centres_z, centres_z[1:])) or all(b < a for a, b in zip(centres_z, centres_z[1:]))
+
+
+def test_model_names_and_the_depth_range_warning(tmp_path, capsys):
+    from deepv2cd.commands.predict import SHIPPED_MODELS, range_warning, resolve_model
+    from deepv2cd.models import ModelConfig
+
+    with pytest.raises(ValueError, match="give one of them"):
+        resolve_model("driving", "x")
+    if not (ROOT / (SHIPPED_MODELS["indoor"][0] + ".safetensors")).is_file():
+        with pytest.raises(FileNotFoundError, match="--model indoor: weights/deepv2cd-indoor is not in this"):
+            resolve_model("indoor", None)
+    cfg = ModelConfig.preset("cpu")
+    driving = Path(SHIPPED_MODELS["driving"][0])
+    piled = [{"stats": {"at_range_ends": 0.8}}, {"stats": {"at_range_ends": 0.6}}]
+    message = range_warning(piled, driving, cfg)
+    assert "70 % of the predicted depth lies at the ends" in message and "--model indoor" in message
+    assert range_warning([{"stats": {"at_range_ends": 0.2}}], driving, cfg) is None
+    assert "--checkpoint with a model" in range_warning(piled, tmp_path / "mine", cfg)

@@ -260,6 +260,21 @@ def photometric_error(images: torch.Tensor, depth: torch.Tensor, poses: torch.Te
     return {k: v / max(n - 1, 1) for k, v in sums.items()}
 
 
+def range_end_share(depth: torch.Tensor, min_depth: float, max_depth: float, margin: float = 0.05) -> float:
+    """Share of pixels whose depth lies within ``margin`` of the range's length from either end.
+
+    A model shown a scene outside the depth range it was trained for (a room for the driving model,
+    a street for the indoor one) piles its depth up at the nearest or furthest hypothesis.
+
+    Example:
+        >>> range_end_share(torch.tensor([1.0, 2.0, 40.0, 80.0]), 1.0, 80.0)
+        0.75
+    """
+    span = (max_depth - min_depth) * margin
+    d = torch.as_tensor(depth).double()
+    return float(((d <= min_depth + span) | (d >= max_depth - span)).double().mean())
+
+
 def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: Sequence[Window],
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,
@@ -285,10 +300,13 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
     from .io.outputs import write_keyframe, write_trajectory
 
     entries, window_poses, kept = [], [], []
+    cfg = getattr(model, "config", None)
     for result in run_windows(model, frames, intrinsics, windows, iterations=iterations, mode=mode,
                               batch_size=batch_size, progress=progress, precision=precision):
         entries.append(write_keyframe(out_dir, result, intrinsics, names, timestamps, keep=keep,
                                       binary_ply=binary_ply))
+        if hasattr(cfg, "min_depth") and hasattr(cfg, "max_depth"):
+            entries[-1]["stats"]["at_range_ends"] = range_end_share(result.depth, cfg.min_depth, cfg.max_depth)
         window_poses.append((result.window, result.poses))
         if keep_results:
             kept.append(result)

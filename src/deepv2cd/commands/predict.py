@@ -33,15 +33,27 @@ examples:
   deepv2cd predict --input drive.mp4 --intrinsics 721.5,721.5,609.6,172.9 --frames 5 --stride 2 \\
       --every 3 --keep 80 --out drive_out"""
 
-DEFAULT_CHECKPOINT = "weights/deepv2cd-cpu-synthdrive"
+# The shipped models by name (--model): what each is for, and the other to suggest when a scene
+# falls outside its depth range.
+SHIPPED_MODELS = {
+    "driving": ("weights/deepv2cd-driving", "road scenes from a car, 1-80 m", "indoor"),
+    "indoor": ("weights/deepv2cd-indoor", "hand-held video indoors, 0.2-10 m", "driving"),
+}
+DEFAULT_MODEL = "driving"
+DEFAULT_CHECKPOINT = SHIPPED_MODELS[DEFAULT_MODEL][0]
+# most of the depth within 5 % of the range's ends: the scene is likely outside what the model knows
+RANGE_END_WARNING = 0.5
 # A folder this short is taken as one clip, as DeepV2D's demo clips (5 or 8 frames) are.
 SINGLE_CLIP_MAX = 10
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input", required=True, help="folder of frames or a video file (mp4, mov, avi, mkv, webm)")
-    p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT,
-                   help=f"checkpoint path, with or without .safetensors (default: {DEFAULT_CHECKPOINT})")
+    p.add_argument("--model", choices=sorted(SHIPPED_MODELS), default=None,
+                   help="a shipped model: " + "; ".join(f"{k}: {v[1]}" for k, v in SHIPPED_MODELS.items())
+                        + f" (default: {DEFAULT_MODEL})")
+    p.add_argument("--checkpoint", default=None,
+                   help="any checkpoint path, with or without .safetensors (instead of --model)")
     p.add_argument("--out", default="predict_out", help="output folder (default: predict_out)")
     p.add_argument("--intrinsics", default=None,
                    help="fx,fy,cx,cy in pixels of the input frames, or a file with the four numbers")
@@ -94,6 +106,36 @@ def resolve_checkpoint(path: str) -> Path:
             return c
     raise FileNotFoundError(f"{stem}.safetensors: checkpoint not found (expected {stem}.safetensors and "
                             f"{stem}.json)")
+
+
+def resolve_model(model: str | None, checkpoint: str | None) -> Path:
+    """The checkpoint of ``--model NAME`` or ``--checkpoint PATH`` (one of them; default: the driving model)."""
+    if model is not None and checkpoint is not None:
+        raise ValueError("--model and --checkpoint: give one of them (--checkpoint takes any path)")
+    if checkpoint is not None:
+        return resolve_checkpoint(checkpoint)
+    name = model or DEFAULT_MODEL
+    path = SHIPPED_MODELS[name][0]
+    try:
+        return resolve_checkpoint(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--model {name}: {path} is not in this installation (its .safetensors and "
+                                ".json are shipped in weights/; or pass --checkpoint PATH)") from None
+
+
+def range_warning(keyframes: list[dict], checkpoint: Path, cfg) -> str | None:
+    """A warning when most predicted depth sits at the ends of the model's range, naming the other model."""
+    shares = [k["stats"]["at_range_ends"] for k in keyframes if "at_range_ends" in k.get("stats", {})]
+    if not shares or sum(shares) / len(shares) <= RANGE_END_WARNING:
+        return None
+    share = sum(shares) / len(shares)
+    advice = "--checkpoint with a model trained for this kind of scene"
+    for path, _, other in SHIPPED_MODELS.values():
+        if Path(path).name == checkpoint.name:
+            advice = f"--model {other} ({SHIPPED_MODELS[other][1]})"
+    return (f"{100 * share:.0f} % of the predicted depth lies at the ends of the model's range "
+            f"({cfg.min_depth:g}-{cfg.max_depth:g} m): the scene is probably outside what {checkpoint.name} "
+            f"was trained for; try {advice}")
 
 
 def pick_device(name: str):
@@ -164,7 +206,7 @@ def run(args) -> int:
         raise ValueError(f"--frames: a window needs at least 2 frames, got {args.frames}")
     if not 0.0 <= args.keep <= 100.0:
         raise ValueError(f"--keep: expected a percentage in [0, 100], got {args.keep}")
-    checkpoint = resolve_checkpoint(args.checkpoint)
+    checkpoint = resolve_model(args.model, args.checkpoint)
     check_out(args.out, args.overwrite)
     device = pick_device(args.device)
 
@@ -196,6 +238,10 @@ def run(args) -> int:
                                   iterations=args.iterations, mode=mode, keep=args.keep,
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
                                   progress=not args.no_progress, precision=precision)
+        warning = range_warning(result["keyframes"], checkpoint, cfg)
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr)
+            notes = [*notes, warning]
         summary = {
             "title": f"deepv2cd predict: {Path(args.input).name}",
             "warnings": notes,

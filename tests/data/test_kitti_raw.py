@@ -319,8 +319,9 @@ def test_bad_roots_and_calibration_files_fail_with_one_clear_error(kitti, tmp_pa
         KITTIRaw(tmp_path / "b", split_file=split)
     with pytest.raises(ValueError, match="needs a split file"):
         KITTIRaw(tmp_path / "b")
-    with pytest.raises(ValueError, match="split: KITTI raw has 'train'"):
-        KITTIRaw(kitti.root, split="val", split_file=kitti.split_files["eigen"])
+    with pytest.raises(ValueError, match="split: KITTI raw has 'train'.*a validation split needs its own split file"):
+        KITTIRaw(kitti.root, split="val")
+    assert len(KITTIRaw(kitti.root, split="val", split_file=kitti.split_files["eigen"])) > 0
     with pytest.raises(ValueError, match="gt: expected one of"):
         KITTIRaw(kitti.root, gt="lidar")
     calib = read_calib_file(kitti.root / DATE / "calib_cam_to_cam.txt", {"P_rect_02": 12})
@@ -361,3 +362,20 @@ def test_deepv2cd_eval_runs_end_to_end_on_the_fixture(kitti, tmp_path, capsys):
     results = json.loads((out / "metrics.json").read_text())
     assert results["count"] == 3 and results["protocol"]["crop"] == "garg"
     assert 0 < results["depth"]["abs_rel"] < 10 and (out / "report.html").is_file()
+
+
+def test_a_model_of_another_aspect_sees_the_camera_s_own_proportions(kitti):
+    from deepv2cd.data.view import ModelView
+
+    native_K = load_kitti_calibration(kitti.root / DATE, 2).intrinsics
+    for size, box in (((96, 320), (375 - 373, 0, 373, 1242)), ((64, 192), (0, (1242 - 1125) // 2, 375, 1125))):
+        view = ModelView.kitti((H0, W0), size)
+        assert view.crop == box and view.resize is None
+        clip = KITTIRaw(kitti.root, size=size)[0]
+        fx, fy = clip.intrinsics[:2].double().numpy()
+        # square pixels stay square (up to the rounding of the crop to whole rows or columns)
+        assert fx / fy == pytest.approx(native_K[0] / native_K[1], rel=0.003)
+        top, left, h, w = box
+        assert clip.meta["eval_box"] == pytest.approx((top, left, h, w))
+    # DeepV2D's aspect keeps DeepV2D's resize-and-crop
+    assert ModelView.kitti((H0, W0), (96, 544)).resize == (300, 1088)

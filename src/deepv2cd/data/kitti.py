@@ -219,6 +219,9 @@ class KITTIRaw(Dataset):
             # Where the annotated maps are; when absent, where they would be (named in skip messages).
             improved_dir = self._improved_dir(date, drive, camera) or \
                 path / "proj_depth" / "groundtruth" / f"image_0{camera}"
+            if (date, camera) not in self._calib:
+                # A missing or incomplete calibration is an error, not a skipped frame.
+                self._calib[(date, camera)] = load_kitti_calibration(self.root / date, camera)
             oxts = len(_frame_numbers(path / "oxts" / "data", ".txt"))
             images = _frame_numbers(path / f"image_0{camera}" / "data", ".png")
             pose_file = self._pose_file(date, drive, camera, path, oxts)
@@ -231,9 +234,6 @@ class KITTIRaw(Dataset):
                 improved=_frame_numbers(improved_dir, ".png"),
                 pose_file=pose_file,
             )
-            if (date, camera) not in self._calib:
-                # A missing or incomplete calibration is an error, not a skipped frame.
-                self._calib[(date, camera)] = load_kitti_calibration(self.root / date, camera)
         return self._drives[key]
 
     def _pose_file(self, date: str, drive: str, camera: int, path: Path, oxts: int) -> Path | None:

@@ -60,10 +60,29 @@ class ModelView:
 
     @classmethod
     def kitti(cls, native: tuple[int, int], size: tuple[int, int] = (192, 1088)) -> ModelView:
-        """DeepV2D's KITTI view: resize to 300 x 1088, crop the top 108 rows (192 x 1088), then ``size``."""
+        """The KITTI view of a model of input ``size``.
+
+        A model of DeepV2D's aspect ratio (192 x 1088 and its scalings, within 2 %) gets DeepV2D's
+        view: resize to 300 x 1088, crop the top 108 rows (the sky), then ``size``. Any other model
+        gets the native image at its own aspect ratio, so that its images look as the camera made
+        them (as in its training and in ``predict``): the full width and the bottom rows when the
+        model is wider than the image, the full height and the centre columns when it is narrower.
+
+        Example:
+            >>> ModelView.kitti((375, 1242), (96, 320)).eval_box()    # the bottom 373 of 375 rows
+            (2.0, 0.0, 373.0, 1242.0)
+        """
+        h0, w0 = (int(v) for v in native)
+        H, W = (int(v) for v in size)
         h1, w1 = cls.KITTI_RESIZE
         top = cls.KITTI_CROP_TOP
-        return cls(tuple(native), tuple(size), resize=(h1, w1), crop=(top, 0, h1 - top, w1))
+        if abs((W / H) / (w1 / (h1 - top)) - 1.0) <= 0.02:
+            return cls((h0, w0), (H, W), resize=(h1, w1), crop=(top, 0, h1 - top, w1))
+        if W / H >= w0 / h0:
+            rows = min(h0, max(1, round(w0 * H / W)))
+            return cls((h0, w0), (H, W), crop=(h0 - rows, 0, rows, w0))
+        cols = min(w0, max(1, round(h0 * W / H)))
+        return cls((h0, w0), (H, W), crop=(0, (w0 - cols) // 2, h0, cols))
 
     @property
     def stage1(self) -> tuple[int, int]:

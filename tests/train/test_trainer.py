@@ -173,6 +173,13 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
     record = DeepV2cD.from_pretrained(follower.run()).training_record
     assert record["init"]["path"] == str(path) and record["init"]["training"]["steps"] == 2
     assert [r["steps"] for r in training_lineage(record)] == [2, 1]
+    from deepv2cd.cli import main
+
+    assert main(["train", "--out", str(tmp_path / "follow"), "--release", str(tmp_path / "rel"),
+                 "--description", "a tiny model"]) == 0
+    released = DeepV2cD.from_pretrained(tmp_path / "rel").training_record
+    assert released["description"] == "a tiny model" and released["steps"] == 3 and len(released["runs"]) == 2
+    assert main(["train", "--out", str(tmp_path / "run"), "--release", str(tmp_path / "rel2")]) == 2
     other = load_config(make_config([{**JOINT, "steps": 1}], init=str(path), model={"frames": 4}))
     with pytest.raises(ValueError, match="another model configuration.*differs in frames"):
         Trainer(other, tmp_path / "other", show_progress=False)

@@ -16,6 +16,7 @@ EXAMPLE = """examples:
   deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/cpu --resume
   deepv2cd train --config configs/cpu-synthdrive.yaml --out runs/quick --set stages.1.steps=50
   deepv2cd train --out runs/cpu --export-latest runs/cpu/model-latest
+  deepv2cd train --out runs/cpu --release weights/my-model --description "what it is"
   torchrun --nproc_per_node 4 -m deepv2cd train --config configs/paper-vkitti2-kitti.yaml --out runs/paper"""
 
 
@@ -31,6 +32,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--export-latest", metavar="PATH", default=None,
                         help="write the model of the latest checkpoint of the run in --out to PATH and exit "
                              "(for a run stopped before its end)")
+    parser.add_argument("--release", metavar="PATH", default=None,
+                        help="write the finished model of the run in --out to PATH with a record listing every "
+                             "run it descends from (init chains), their commands, steps and validation, and exit")
+    parser.add_argument("--description", default="", help="with --release: one sentence on what the model is")
 
 
 def run(args) -> int:
@@ -45,6 +50,20 @@ def run(args) -> int:
 
         path = export_latest(args.out, args.export_latest)
         print(f"model of {args.out}'s latest checkpoint written to {path}.safetensors (+ .json)")
+        return 0
+    if args.release:
+        if not args.out:
+            raise ValueError("--release: name the finished run's folder with --out")
+        from ..models import DeepV2cD
+        from ..train.state import release_record
+
+        source = Path(args.out) / "model"
+        if not source.with_suffix(".safetensors").is_file():
+            raise FileNotFoundError(f"{source}.safetensors: the run in {args.out} has not finished "
+                                    "(use --export-latest for a stopped run)")
+        model = DeepV2cD.from_pretrained(str(source))
+        model.save(args.release, record=release_record(model.training_record, args.description))
+        print(f"{source} released as {args.release}.safetensors (+ .json)")
         return 0
     if not args.config:
         raise ValueError("--config: a training run needs a configuration file")

@@ -14,7 +14,7 @@ If the updates leave the pose network's poses nearly unchanged, the poses on out
 whatever the pose network's prior says; if the fitted poses do much better, the depth is not what
 limits them.
 
-    python benchmarks/pose_diagnosis.py [--checkpoint weights/deepv2cd-cpu-synthdrive] [--clips scannet_0 ...]
+    python benchmarks/pose_diagnosis.py [--checkpoint weights/deepv2cd-driving] [--clips scannet_0 ...]
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def diagnose(model, folder_path: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default=str(ROOT / "weights" / "deepv2cd-cpu-synthdrive"))
+    p.add_argument("--checkpoint", default=str(ROOT / "weights" / "deepv2cd-driving"))
     p.add_argument("--data", default=str(DEFAULT_DATA), help="folder of the real clips")
     p.add_argument("--clips", nargs="*", default=None, help="clip names (default: all)")
     args = p.parse_args(argv)

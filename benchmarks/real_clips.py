@@ -10,7 +10,7 @@ For every clip in ``../shared/data/real/`` (keyframe = first file) it prints and
   and the rotation angle;
 - the time of one prediction.
 
-    python benchmarks/real_clips.py [--checkpoint weights/deepv2cd-cpu-synthdrive] [--out real_clips.json]
+    python benchmarks/real_clips.py [--checkpoint weights/deepv2cd-driving] [--out real_clips.json]
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def evaluate_clip(model, folder_path: Path, iterations: int | None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", default=str(ROOT / "weights" / "deepv2cd-cpu-synthdrive"))
+    p.add_argument("--checkpoint", default=str(ROOT / "weights" / "deepv2cd-driving"))
     p.add_argument("--data", default=str(DEFAULT_DATA), help="folder of the real clips")
     p.add_argument("--iterations", type=int, default=None)
     p.add_argument("--untrained", action="store_true", help="use a random cpu-preset model (a smoke test)")

@@ -6,7 +6,7 @@ per-image median scaling, depth in (min_depth, max_depth)) and writes
 ``benchmarks/results/uncertainty_comparison.json`` and ``.md``.
 
     python benchmarks/uncertainty_comparison.py \
-        --deepv2cd weights/deepv2cd-cpu-synthdrive --deepv2d weights/deepv2d-cpu-synthdrive
+        --deepv2cd weights/deepv2cd-driving --deepv2d weights/deepv2d-driving
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ def markdown(rows: list[dict]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--deepv2cd", default="weights/deepv2cd-cpu-synthdrive")
-    parser.add_argument("--deepv2d", default="weights/deepv2d-cpu-synthdrive")
+    parser.add_argument("--deepv2cd", default="weights/deepv2cd-driving")
+    parser.add_argument("--deepv2d", default="weights/deepv2d-driving")
     parser.add_argument("--limit", type=int, default=None, help="first K test clips (default: all 64)")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()

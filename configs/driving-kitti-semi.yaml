@@ -1,12 +1,13 @@
 # The driving model, part 2: real KITTI frames, semi-supervised with the lidar poses and no depth (the paper's DeepV2cD*).
-# Starts from part 1 (configs/driving-synthdrive.yaml; set init with --set init=PATH). The drive is
+# Starts from a SynthDrive model of the same size (set init with --set init=PATH; the shipped
+# weights/deepv2cd-driving started from the 64 x 192 SynthDrive model). The drive is
 # ../shared/data/real_kitti_traffic (78 frames, no OXTS): first make its poses with
 #   deepv2cd lidar-poses --root ../shared/data/real_kitti_traffic --out runs/kitti_poses
 # Training clips use frames 0-54, validation clips frames 60-77; clip windows are clamped to their
 # own range (clamp_to_split) so that no clip straddles the 5-frame gap. As many SynthDrive clips as
 # real ones are mixed in (used the same way), so that one real drive does not make the model forget
 # the rest of what it knows.
-model: {preset: cpu, height: 96, width: 320}
+model: {preset: cpu}
 seed: 3
 optimizer: adam
 precision: bf16

@@ -28,7 +28,7 @@ from deepv2cd.predict import (
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "data" / "real"
-SHIPPED = ROOT / "weights" / "deepv2cd-cpu-synthdrive"
+SHIPPED = ROOT / "weights" / "deepv2cd-driving"
 HAVE_SHIPPED = SHIPPED.with_name(SHIPPED.name + ".safetensors").is_file()
 
 

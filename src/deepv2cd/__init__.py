@@ -2,7 +2,7 @@
 monocular video clip (PyTorch).
 
     >>> import deepv2cd as dv
-    >>> model = dv.DeepV2cD.from_pretrained("weights/deepv2cd-cpu-synthdrive")   # doctest: +SKIP
+    >>> model = dv.DeepV2cD.from_pretrained("weights/deepv2cd-driving")   # doctest: +SKIP
     >>> pred = model.predict(images, intrinsics)                                   # doctest: +SKIP
 """
 

@@ -10,7 +10,7 @@ the windows into one trajectory.
 Example:
     >>> from deepv2cd import DeepV2cD
     >>> from deepv2cd.data import ImageFolder
-    >>> model = DeepV2cD.from_pretrained("weights/deepv2cd-cpu-synthdrive")          # doctest: +SKIP
+    >>> model = DeepV2cD.from_pretrained("weights/deepv2cd-driving")          # doctest: +SKIP
     >>> video = ImageFolder("drive.mp4", size=(model.config.height, model.config.width))  # doctest: +SKIP
     >>> windows = plan_windows(len(video), frames=5, stride=2)                         # doctest: +SKIP
     >>> results = list(run_windows(model, video, video.intrinsics, windows))           # doctest: +SKIP

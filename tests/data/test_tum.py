@@ -114,7 +114,7 @@ def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
 
     from deepv2cd.cli import main
 
-    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-cpu-synthdrive"
+    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-driving"
     seq = tmp_path / "rgbd_dataset_freiburg2_fixture"
     write_tum_sequence(seq, frames=6)
     out = tmp_path / "eval"

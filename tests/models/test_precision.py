@@ -42,7 +42,7 @@ def test_bf16_predictions_match_fp32():
     """The shipped model on SynthDrive validation clips: bf16 and fp32 agree far inside its error."""
     from pathlib import Path
 
-    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-cpu-synthdrive"
+    weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-driving"
     model = DeepV2cD.from_pretrained(weights)
     cfg = model.config
     data = SynthDrive.split("val", frames=5, size=(cfg.height, cfg.width))

@@ -24,7 +24,7 @@ and says so. A previous demo folder at --out is replaced."""
 EXAMPLE = """\
 examples:
   deepv2cd demo
-  deepv2cd demo --out demo_out --checkpoint weights/deepv2cd-cpu-synthdrive --seed 3"""
+  deepv2cd demo --out demo_out --checkpoint weights/deepv2cd-driving --seed 3"""
 
 MARKER = ".deepv2cd-demo"
 
@@ -61,7 +61,7 @@ def build_model(checkpoint: str, device) -> tuple[object, bool, str, list[str]]:
     except FileNotFoundError as exc:
         note = (f"no trained checkpoint ({exc}); using an UNTRAINED cpu-preset model with random weights, so "
                 "the depth, uncertainty and poses below are not meaningful. Train one with 'deepv2cd train' "
-                "or get the shipped weights/deepv2cd-cpu-synthdrive.")
+                "or get the shipped weights/deepv2cd-driving.")
         torch.manual_seed(0)
         model = DeepV2cD(ModelConfig.preset("cpu"))
         return model.to(device).eval(), False, "untrained cpu preset (random weights, seed 0)", [note]

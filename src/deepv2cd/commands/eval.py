@@ -25,7 +25,7 @@ Writes --out/metrics.json (every setting under "protocol"), and unless --no-repo
 images. The folder is built under a temporary name and appears only when complete."""
 EXAMPLE = """\
 examples:
-  deepv2cd eval --checkpoint weights/deepv2cd-cpu-synthdrive --data synthdrive --limit 8 --out eval_synth
+  deepv2cd eval --checkpoint weights/deepv2cd-driving --data synthdrive --limit 8 --out eval_synth
   deepv2cd eval --checkpoint model --data kitti-eigen-improved --root /data/kitti_raw --out eval_kitti
   deepv2cd eval --checkpoint model --data cityscapes --root /data/cityscapes --scaling ratio_of_medians"""
 

@@ -75,17 +75,11 @@ def evaluate_checkpoint(path: str, poses_root: str, out_dir: Path | None) -> dic
 
 def demo_clip(model, folder_path: Path) -> dict:
     """Warp error ratio (predicted / identity poses) and the neighbours' axial share on a real clip."""
-    from deepv2cd.data import ImageFolder
-    from deepv2cd.predict import camera_motion, photometric_error
+    from real_clips import evaluate_clip  # beside this script (run as python benchmarks/driving.py)
 
-    folder = ImageFolder(folder_path, size=(model.config.height, model.config.width))
-    images = folder.images()
-    pred = model.predict(images, folder.intrinsics, keyframe=0)
-    photo = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
-    motion = camera_motion(pred.poses[0], keyframe=0)
-    return {"warp_vs_identity": photo["predicted"] / photo["identity"],
-            "axial_mean": sum(m["axial"] for m in motion) / len(motion), "axial_min": min(m["axial"] for m in motion),
-            "rotation_max_deg": max(m["rotation_deg"] for m in motion)}
+    r = evaluate_clip(model, folder_path, None)
+    return {"warp_vs_identity": r["photometric"]["predicted"] / r["photometric"]["identity"],
+            "axial_mean": r["axial_mean"], "axial_min": r["axial_min"], "rotation_max_deg": r["rotation_max_deg"]}
 
 
 def _f(v, digits=3) -> str:

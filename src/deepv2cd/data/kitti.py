@@ -312,8 +312,12 @@ class KITTIRaw(Dataset):
     def _window(self, req: KittiFrame, drive: _Drive) -> list[int]:
         if not self.clamp_to_split:
             return clamp_window(req.frame, self.frames, drive.length)
-        listed = self._listed.setdefault((req.drive, req.camera), {
-            f.frame for f in self.split_entries.frames if (f.drive, f.camera) == (req.drive, req.camera)})
+        if not self._listed:
+            for f in self.split_entries.frames:
+                self._listed.setdefault((f.drive, f.camera), set()).add(f.frame)
+        listed = self._listed.get((req.drive, req.camera))
+        if listed is None:  # a scene list names every frame of its drives: the drive is the run
+            return clamp_window(req.frame, self.frames, drive.length)
         first = last = req.frame
         while first - 1 in listed:
             first -= 1

@@ -199,41 +199,19 @@ def evo_trajectory_errors(reference: np.ndarray, estimate: np.ndarray) -> dict:
         camera centres lie on a line and no SE(3) fit is unique), or ``{}`` when ``evo`` is not installed.
     """
     try:
-        from evo.core import metrics
-        from evo.core.geometry import GeometryException
-        from evo.core.trajectory import PosePath3D
+        from ..eval.trajectory import trajectory_errors
+
+        e = trajectory_errors(estimate, reference, correct_scale=False)
     except ImportError:
         return {}
-    ref = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(reference, dtype=np.float64))))
-    est = PosePath3D(poses_se3=list(rigid_inverse(np.asarray(estimate, dtype=np.float64))))
-    try:
-        est.align(ref, correct_scale=False)
-        alignment = "se3"
-    except GeometryException:
-        # camera centres on a line (or standing still): no unique SE(3) fit, align the first poses
-        est.align_origin(ref)
-        alignment = "origin"
-    ape = metrics.APE(metrics.PoseRelation.translation_part)
-    ape.process_data((ref, est))
-    out = {"ate_m": float(ape.get_statistic(metrics.StatisticsType.rmse)), "ate_alignment": alignment}
-    for relation, key in ((metrics.PoseRelation.translation_part, "rpe_m"),
-                          (metrics.PoseRelation.rotation_angle_deg, "rpe_deg")):
-        rpe = metrics.RPE(relation, delta=1, delta_unit=metrics.Unit.frames, all_pairs=False)
-        rpe.process_data((ref, est))
-        out[key] = float(rpe.get_statistic(metrics.StatisticsType.rmse))
-    return out
+    return {"ate_m": e["ate_m"], "ate_alignment": e["alignment"], "rpe_m": e["rpe_m"], "rpe_deg": e["rpe_deg"]}
 
 
-def _grey(image: torch.Tensor) -> torch.Tensor:
-    return image.float().mean(dim=0, keepdim=True)
-
-
-def _sample(image: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+def _sample(grey: torch.Tensor, uv: np.ndarray) -> torch.Tensor:
     """Bilinear samples ``[P]`` of a ``[1, H, W]`` image at pixel coordinates ``uv`` ``[P, 2]``."""
-    H, W = image.shape[-2:]
-    grid = torch.stack([2 * uv[:, 0] / (W - 1) - 1, 2 * uv[:, 1] / (H - 1) - 1], dim=-1)
-    out = torch.nn.functional.grid_sample(image[None], grid[None, None].float(), align_corners=True)
-    return out[0, 0, 0]
+    from ..geometry.warp import sample
+
+    return sample(grey[None], torch.from_numpy(uv).float()[None, None])[0, 0, 0]
 
 
 def photometric_errors(image_i: torch.Tensor, image_j: torch.Tensor, points_i: np.ndarray, T_ji: np.ndarray,
@@ -263,10 +241,10 @@ def photometric_errors(image_i: torch.Tensor, image_j: torch.Tensor, points_i: n
     ok = ok_i & ok_j
     if ok.sum() < 50:
         raise ValueError(f"only {int(ok.sum())} lidar points are seen in both frames")
-    gi, gj = _grey(image_i), _grey(image_j)
-    ref = _sample(gi, torch.from_numpy(uv_i[ok]))
-    with_pose = (_sample(gj, torch.from_numpy(uv_j[ok])) - ref).abs().mean()
-    identity = (_sample(gj, torch.from_numpy(uv_i[ok])) - ref).abs().mean()
+    gi, gj = image_i.float().mean(0, keepdim=True), image_j.float().mean(0, keepdim=True)
+    ref = _sample(gi, uv_i[ok])
+    with_pose = (_sample(gj, uv_j[ok]) - ref).abs().mean()
+    identity = (_sample(gj, uv_i[ok]) - ref).abs().mean()
     return float(with_pose), float(identity)
 
 

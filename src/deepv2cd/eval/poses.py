@@ -35,8 +35,7 @@ def pose_errors(pred_poses: torch.Tensor, gt_poses: torch.Tensor) -> dict[str, t
 
     Returns:
         ``{"rot_deg", "trans_dir_deg", "trans_m", "identity_rot_deg"}``, each ``[B, N - 1]`` float64,
-        and ``"scale"``
-        ``[B]`` (the per-clip least-squares factor applied to the predicted translations).
+        and ``"scale"`` ``[B]`` (the per-clip least-squares factor applied to the predicted translations).
 
     Example:
         >>> from deepv2cd.geometry import se3_exp
@@ -92,15 +91,13 @@ def summarize_pose_errors(errors: list[dict[str, torch.Tensor]]) -> dict:
     if not errors:
         return {**{k: float("nan") for k in keys}, "frames": 0, "per_frame": {}}
     for k in keys:
-        if not all(k in e for e in errors):
-            continue
         flat = torch.cat([e[k].reshape(-1) for e in errors])
         out[k] = _nanmean(flat)
     out["frames"] = int(sum(e["rot_deg"].numel() for e in errors))
     lengths = {e["rot_deg"].shape[-1] for e in errors}
     out["per_frame"] = {}
     if len(lengths) == 1:
-        for k in (k for k in keys if k in out):
+        for k in keys:
             stacked = torch.cat([e[k].reshape(-1, e[k].shape[-1]) for e in errors])
             out["per_frame"][k] = [_nanmean(stacked[:, j]) for j in range(stacked.shape[1])]
     return out

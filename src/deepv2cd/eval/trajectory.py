@@ -35,13 +35,17 @@ def _need_evo():
 
 
 def trajectory_errors(estimate: np.ndarray | torch.Tensor, reference: np.ndarray | torch.Tensor,
-                      delta: int = 1) -> dict:
-    """ATE (similarity-aligned) and RPE of a trajectory, both world-to-camera ``[F, 4, 4]``, frame by frame.
+                      delta: int = 1, correct_scale: bool = True) -> dict:
+    """ATE (aligned) and RPE of a trajectory, both world-to-camera ``[F, 4, 4]``, frame by frame.
+
+    Args:
+        correct_scale: align with a similarity (a monocular estimate) or a rigid motion (a metric one).
 
     Returns:
-        ``{"frames", "ate_m", "ate_scale", "alignment", "rpe_m", "rpe_deg", "delta"}``; ``alignment``
-        is ``"sim3"``, or ``"origin"`` (first poses aligned, scale by least squares) when the camera
-        centres lie on a line or at one point and no similarity fit is unique.
+        ``{"frames", "ate_m", "ate_scale", "alignment", "rpe_m", "rpe_deg", "identity_rpe_deg", "delta"}``;
+        ``alignment`` is ``"sim3"`` (``"se3"`` without ``correct_scale``), or ``"origin"`` (first poses
+        aligned, the scale by least squares) when the camera centres lie on a line or at one point
+        and no fit is unique.
     """
     metrics, GeometryException, PosePath3D = _need_evo()
     est_w2c = np.asarray(estimate, dtype=np.float64)
@@ -54,14 +58,16 @@ def trajectory_errors(estimate: np.ndarray | torch.Tensor, reference: np.ndarray
     ref = PosePath3D(poses_se3=list(rigid_inverse(ref_w2c)))
     est = PosePath3D(poses_se3=list(rigid_inverse(est_w2c)))
     try:
-        _, _, scale = est.align(ref, correct_scale=True)
-        alignment = "sim3"
+        _, _, scale = est.align(ref, correct_scale=correct_scale)
+        alignment = "sim3" if correct_scale else "se3"
     except GeometryException:
         est.align_origin(ref)
-        c_est, c_ref = est.positions_xyz - est.positions_xyz[0], ref.positions_xyz - ref.positions_xyz[0]
-        denom = float((c_est**2).sum())
-        scale = float((c_est * c_ref).sum() / denom) if denom > 0 else 1.0
-        est.scale(scale)
+        scale = 1.0
+        if correct_scale:
+            c_est, c_ref = est.positions_xyz - est.positions_xyz[0], ref.positions_xyz - ref.positions_xyz[0]
+            denom = float((c_est**2).sum())
+            scale = float((c_est * c_ref).sum() / denom) if denom > 0 else 1.0
+            est.scale(scale)
         alignment = "origin"
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((ref, est))

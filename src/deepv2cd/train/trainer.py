@@ -128,6 +128,7 @@ class Trainer:
         D.barrier(self.info)
         self.model_config = config.model_config()
         self.model = DeepV2cD(self.model_config)
+        self._init_record = None
         if config.init:
             start = DeepV2cD.from_pretrained(config.init)
             # the networks are fully convolutional (the pose regressor pools to a fixed grid), so
@@ -397,7 +398,7 @@ class Trainer:
             "torch": torch.__version__,
             "precision": self.precision,
         }
-        if getattr(self, "_init_record", None):
+        if self._init_record:
             record["init"] = self._init_record
         self.model.save(self.paths.model, record=record)
         return self.paths.model

@@ -18,13 +18,14 @@ class DataRequest:
 
     Attributes:
         name: one of :data:`DATASETS`.
-        root: data-set root folder (not used by ``synthdrive``).
+        root: data-set root folder (not used by ``synthdrive`` and ``synthroom``).
         split: ``"train"``, ``"val"`` or ``"test"``.
         split_file: a split file overriding the default one, where the data set has them.
         frames: clip length N.
         size: ``(H, W)`` the model's input size.
         limit: keep only the first ``limit`` clips (None = all).
-        options: data-set keyword arguments beyond these (``synthdrive``: ``speed``); a data set
+        options: data-set keyword arguments beyond these (``synthdrive``: ``speed``, ``synthroom``:
+            ``motion``); a data set
             that does not take one refuses it by name.
     """
 
@@ -42,6 +43,12 @@ def _synthdrive(req: DataRequest, gt: str) -> Dataset:
     from .synthdrive import SynthDrive
 
     return SynthDrive.split(req.split, frames=req.frames, size=req.size, gt=gt, **req.options)
+
+
+def _synthroom(req: DataRequest, gt: str) -> Dataset:
+    from .synthroom import SynthRoom
+
+    return SynthRoom.split(req.split, frames=req.frames, size=req.size, gt=gt, **req.options)
 
 
 def _vkitti2(req: DataRequest) -> Dataset:
@@ -87,6 +94,8 @@ def _need_root(req: DataRequest) -> str:
 DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
     "synthdrive": lambda r: _synthdrive(r, "dense"),
     "synthdrive-lidar": lambda r: _synthdrive(r, "lidar"),
+    "synthroom": lambda r: _synthroom(r, "dense"),
+    "synthroom-sensor": lambda r: _synthroom(r, "sensor"),
     "vkitti2": _vkitti2,
     "kitti-eigen": lambda r: _kitti_eigen(r, "velodyne"),
     "kitti-eigen-improved": lambda r: _kitti_eigen(r, "improved"),
@@ -101,6 +110,7 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
 # the keyword options each data set takes beyond the common request fields
 _KITTI_OPTIONS = ("poses", "poses_root", "clamp_to_split")
 OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",),
+                                      "synthroom": ("motion",), "synthroom-sensor": ("motion",),
                                       "kitti-eigen": _KITTI_OPTIONS, "kitti-eigen-improved": _KITTI_OPTIONS,
                                       "kitti-raw": _KITTI_OPTIONS,
                                       "tum-rgbd": ("stride", "keyframe_step", "intrinsics", "max_difference")}
@@ -126,6 +136,11 @@ def check_options(name: str, options: dict) -> None:
             _check_speed(options["speed"])
         except ValueError as exc:
             raise ValueError(f"data_options.{exc}") from None
+    if "motion" in options:
+        from .synthroom.scene import MOTIONS
+
+        if options["motion"] is not None and options["motion"] not in MOTIONS:
+            raise ValueError(f"data_options.motion: expected one of {', '.join(MOTIONS)}, got {options['motion']!r}")
 
 
 def build_dataset(req: DataRequest) -> Dataset:

@@ -166,6 +166,14 @@ PROTOCOLS: dict[str, Protocol] = {
     "synthdrive-lidar": Protocol(
         "synthdrive-lidar", reference="project benchmark: simulated 64-beam lidar at model resolution", regions=True,
     ),
+    "synthroom": Protocol(
+        "synthroom", min_depth=0.2, max_depth=10.0, regions=True,
+        reference="project benchmark: SynthRoom dense ground truth at model resolution, 0.2-10 m",
+    ),
+    "synthroom-sensor": Protocol(
+        "synthroom-sensor", min_depth=0.2, max_depth=10.0, regions=True,
+        reference="project benchmark: SynthRoom simulated RGB-D depth (holes, noise) at model resolution, 0.2-10 m",
+    ),
     "vkitti2": Protocol("vkitti2", reference="dense Virtual KITTI 2 depth, cap 80 m", regions=True),
     "kitti-eigen": Protocol(
         "kitti-eigen", crop="garg",

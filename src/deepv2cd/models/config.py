@@ -261,6 +261,8 @@ class ModelConfig:
         - ``"cpu"``: the paper structure at 64 x 192 with reduced widths and one hourglass level
           less, sized so that one training step takes a fraction of a second on 2 CPU cores
           (docs/model.md gives the measured times); its motion encoder has no batch norm.
+        - ``"cpu-indoor"``: the ``cpu`` networks at 96 x 128 (4:3, the same pixel count) with depth
+          hypotheses from 0.2 to 10 m, for hand-held indoor video.
         """
         if name == "paper":
             return cls()
@@ -279,7 +281,14 @@ class ModelConfig:
                 pose_dims=(16, 32, 48, 64, 64, 64), pose_fc_dim=128, pose_grid=(1, 2),
                 flow_dims=(16, 32, 48, 64, 96),
             )
-        raise ValueError(f"ModelConfig.preset: unknown preset {name!r}, expected 'paper', 'deepv2d-kitti' or 'cpu'")
+        if name == "cpu-indoor":
+            # the cpu networks on 4:3 frames at the indoor depth range of DeepV2D's NYU / ScanNet
+            # models; depth_scale 1 keeps the internal depths (0.2-10) near the driving ones (0.1-8),
+            # so the networks and their Gauss-Newton damping see the numbers they were built for
+            return cls.preset("cpu").replace(height=96, width=128, min_depth=0.2, max_depth=10.0, depth_scale=1.0,
+                                             init_depth=2.0)
+        raise ValueError(f"ModelConfig.preset: unknown preset {name!r}, expected 'paper', 'deepv2d-kitti', 'cpu' "
+                         "or 'cpu-indoor'")
 
     def replace(self, **changes: Any) -> ModelConfig:
         """``dataclasses.replace(self, **changes)``."""

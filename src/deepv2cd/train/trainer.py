@@ -92,6 +92,10 @@ def prepare_out_dir(out: Path, config: TrainConfig, resume: bool) -> None:
             raise ValueError(f"--out {out}: folder exists and is not empty; choose another --out")
 
 
+# model settings a run may change from its ``init`` checkpoint: none of them shapes a weight
+INIT_MAY_DIFFER = ("height", "width", "min_depth", "max_depth", "depth_scale", "init_depth", "iterations")
+
+
 class Trainer:
     """Runs a :class:`TrainConfig` into ``out``.
 
@@ -131,14 +135,15 @@ class Trainer:
         self._init_record = None
         if config.init:
             start = DeepV2cD.from_pretrained(config.init)
-            # the networks are fully convolutional (the pose regressor pools to a fixed grid), so
-            # a model trained at one input size starts a run at another: only the size may differ
-            same_size = start.config.replace(height=self.model_config.height, width=self.model_config.width)
-            if same_size != self.model_config:
-                other = [f.name for f in dataclasses.fields(same_size)
-                         if getattr(same_size, f.name) != getattr(self.model_config, f.name)]
+            # the networks are fully convolutional (the pose regressor pools to a fixed grid) and
+            # the depth hypotheses are not weights, so a model trained at one input size and depth
+            # range starts a run at another (driving weights start an indoor model): only these differ
+            same = start.config.replace(**{k: getattr(self.model_config, k) for k in INIT_MAY_DIFFER})
+            if same != self.model_config:
+                other = [f.name for f in dataclasses.fields(same)
+                         if getattr(same, f.name) != getattr(self.model_config, f.name)]
                 raise ValueError(f"init: {config.init} has another model configuration than this run's model "
-                                 f"(differs in {', '.join(other)}; only height and width may differ)")
+                                 f"(differs in {', '.join(other)}; only {', '.join(INIT_MAY_DIFFER)} may differ)")
             self.model.load_state_dict(start.state_dict())
             # the weights' history travels with them: the new record holds the one it started from
             self._init_record = {"path": str(config.init), "training": start.training_record}

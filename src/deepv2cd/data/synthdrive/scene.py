@@ -146,10 +146,10 @@ class _Builder:
         self.rows.append((BOX, material, center, half, yaw, velocity, track, p))
         return len(self.rows) - 1
 
-    def sphere(self, material, center, radius, params=()) -> int:
+    def sphere(self, material, center, radius, params=(), velocity=(0.0, 0.0, 0.0)) -> int:
         p = np.zeros(NUM_PARAMS, np.float32)
         p[: len(params)] = params
-        self.rows.append((SPHERE, material, center, (radius, radius, radius), 0.0, (0.0, 0.0, 0.0), -1, p))
+        self.rows.append((SPHERE, material, center, (radius, radius, radius), 0.0, velocity, -1, p))
         return len(self.rows) - 1
 
     def arrays(self):

@@ -1,0 +1,133 @@
+"""``SynthRoom``: procedural hand-held indoor clips as a map-style ``torch`` Dataset of :class:`Clip`.
+
+Clip ``i`` of a data set with seed ``s`` is a pure function of ``(s, i)``: the room and the camera
+path are drawn from ``numpy.random.default_rng([s, i, 0])``, the image noise from ``[s, i, 1]`` and
+the RGB-D sensor's holes and noise of temporal frame ``t`` from ``[s, i, 2, t]``. The standing
+splits use their own seeds, so no clip is in two of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..clip import Clip
+from ..synthdrive.dataset import _check_size
+from .render import RenderedRoom, render_room
+from .sampling import sample_room
+from .scene import MOTIONS, RoomScene
+
+TRAIN_SEED = 11
+TRAIN_CLIPS = 20000
+VAL_SEED = 12
+VAL_CLIPS = 16
+TEST_SEED = 13
+TEST_CLIPS = 64
+SPLITS = {"train": (TRAIN_SEED, TRAIN_CLIPS), "val": (VAL_SEED, VAL_CLIPS), "test": (TEST_SEED, TEST_CLIPS)}
+DEFAULT_SIZE = (480, 640)  # NYU, ScanNet's and TUM RGB-D's 4:3 frames
+GT_KINDS = ("dense", "sensor")
+
+
+class SynthRoom(Dataset):
+    """Procedural rooms seen by a hand-held camera, with dense depth, a simulated RGB-D depth and
+    masks of what moves.
+
+    Args:
+        num_clips: number of clips (rendered on demand, never stored).
+        frames: clip length N >= 2; the keyframe is temporal frame ``(N - 1) // 2`` and comes first.
+        size: ``(H, W)`` of the rendered images (4:3 like the real indoor data sets by default).
+        seed: data-set seed; clip ``i`` depends on ``(seed, i)`` only.
+        gt: ``"dense"`` (``depth`` is the true depth) or ``"sensor"`` (``depth`` is what a Kinect-like
+            RGB-D sensor returns: holes and noise growing with depth; ``depth_dense`` keeps the truth).
+        motion: only this kind of camera motion (one of ``MOTIONS``), or None for the standing mix.
+
+    Each item is a :class:`~deepv2cd.data.Clip`: ``images [N, 3, H, W]`` in [0, 255], ``poses
+    [N, 4, 4]`` world-to-camera in metres, ``intrinsics [4]``, ``depth``/``depth_dense [H, W]``,
+    ``dynamic [H, W]`` (walkers, swinging doors) and ``meta`` with ``dataset``, ``seed``, ``index``,
+    ``gt``, ``sequence``, ``motion``, ``frame_ids`` (temporal indices in clip order) and ``keyframe``.
+
+    Example:
+        >>> ds = SynthRoom(2, frames=3, size=(24, 32))
+        >>> clip = ds[0]
+        >>> clip.images.shape, clip.meta["frame_ids"]
+        (torch.Size([3, 3, 24, 32]), [1, 0, 2])
+    """
+
+    def __init__(self, num_clips: int, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, seed: int = 0,
+                 gt: str = "dense", motion: str | None = None):
+        if int(num_clips) < 0:
+            raise ValueError(f"num_clips: expected a number >= 0, got {num_clips}")
+        if int(frames) < 2:
+            raise ValueError(f"frames: expected at least 2 frames per clip, got {frames}")
+        if gt not in GT_KINDS:
+            raise ValueError(f"gt: expected one of {', '.join(GT_KINDS)}, got {gt!r}")
+        if int(seed) < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+        if motion is not None and motion not in MOTIONS:
+            raise ValueError(f"motion: expected one of {', '.join(MOTIONS)} or None, got {motion!r}")
+        self.num_clips = int(num_clips)
+        self.frames = int(frames)
+        self.size = _check_size(size)
+        self.seed = int(seed)
+        self.gt = gt
+        self.motion = motion
+
+    @classmethod
+    def split(cls, name: str, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, gt: str = "dense",
+              motion: str | None = None) -> SynthRoom:
+        """The standing ``"train"`` / ``"val"`` / ``"test"`` split (seeds and sizes: module constants)."""
+        if name not in SPLITS:
+            raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {name!r}")
+        seed, count = SPLITS[name]
+        return cls(count, frames=frames, size=size, seed=seed, gt=gt, motion=motion)
+
+    def __len__(self) -> int:
+        return self.num_clips
+
+    def _index(self, index: int) -> int:
+        i = int(index)
+        if i < 0:
+            i += self.num_clips
+        if not 0 <= i < self.num_clips:
+            raise IndexError(f"index {index} out of range for SynthRoom with {self.num_clips} clips")
+        return i
+
+    def scene(self, index: int) -> RoomScene:
+        """The room of clip ``index`` (geometry, movers, camera path, light)."""
+        return sample_room(np.random.default_rng([self.seed, self._index(index), 0]), self.frames, self.motion)
+
+    def render(self, index: int, sensor_frames: tuple[int, ...] | None = None) -> RenderedRoom:
+        """Every frame of clip ``index`` in temporal order with per-frame ground truth."""
+        i = self._index(index)
+        return render_room(self.scene(i), self.size, np.random.default_rng([self.seed, i, 1]),
+                           sensor_frames=sensor_frames, sensor_seed=(self.seed, i, 2))
+
+    def __getitem__(self, index: int) -> Clip:
+        i = self._index(index)
+        r = self.render(i)
+        motion = "" if self.motion is None else f"-{self.motion}"
+        return rendered_room_to_clip(r, gt=self.gt, meta={"dataset": "synthroom", "seed": self.seed, "index": i,
+                                                          "sequence": f"synthroom-{self.seed}-{i:06d}{motion}"})
+
+    def __repr__(self) -> str:
+        return (f"SynthRoom(num_clips={self.num_clips}, frames={self.frames}, size={self.size}, "
+                f"seed={self.seed}, gt={self.gt!r}, motion={self.motion!r})")
+
+
+def rendered_room_to_clip(r: RenderedRoom, gt: str = "dense", meta: dict | None = None) -> Clip:
+    """A :class:`Clip` (keyframe first) from a rendered room clip."""
+    order = r.order()
+    dense = torch.from_numpy(r.depth[r.key].copy())
+    if gt == "sensor":
+        if r.key not in r.sensor:
+            raise ValueError("gt='sensor': the rendered clip has no sensor depth of its keyframe")
+        depth = torch.from_numpy(r.sensor[r.key].copy())
+    else:
+        depth = dense.clone()
+    images = torch.from_numpy(np.ascontiguousarray(r.images[order].transpose(0, 3, 1, 2)))
+    info = dict(meta or {})
+    info.update({"gt": gt, "frame_ids": order, "keyframe": r.key, "motion": r.motion})
+    return Clip(images=images, intrinsics=torch.from_numpy(r.intrinsics.astype(np.float32)),
+                poses=torch.from_numpy(r.poses[order].astype(np.float32)), depth=depth, depth_dense=dense,
+                dynamic=torch.from_numpy(r.dynamic[r.key].copy()), meta=info)

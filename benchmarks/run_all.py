@@ -14,7 +14,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
 BENCHMARKS = [
-    ("SynthDrive rendering", ["bench_synthdrive.py"]),
+    ("SynthDrive and SynthRoom rendering", ["bench_render.py"]),
     ("model speed, memory and FLOPs", ["bench_model.py"]),
     ("accuracy: DeepV2cD vs DeepV2D on the SynthDrive test split", ["uncertainty_comparison.py"]),
     ("real clips: photometric consistency and camera motion", ["real_clips.py"]),

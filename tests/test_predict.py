@@ -29,6 +29,7 @@ from deepv2cd.predict import (
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "data" / "real"
 SHIPPED = ROOT / "weights" / "deepv2cd-driving"
+SHIPPED_INDOOR = ROOT / "weights" / "deepv2cd-indoor"
 HAVE_SHIPPED = SHIPPED.with_name(SHIPPED.name + ".safetensors").is_file()
 
 
@@ -351,28 +352,25 @@ def test_predict_on_a_video_with_a_real_model(tmp_path, tiny_checkpoint, capsys)
     assert torch.allclose(poses[0], torch.eye(4, dtype=torch.float64), atol=1e-9)
 
 
-def _shipped_prediction(clip: str):
+def _shipped_prediction(clip: str, weights: Path = SHIPPED):
     from deepv2cd.data import ImageFolder
     from deepv2cd.models import DeepV2cD
 
-    model = DeepV2cD.from_pretrained(SHIPPED)
+    model = DeepV2cD.from_pretrained(weights)
     folder = ImageFolder(REAL / clip, size=(model.config.height, model.config.width))
     images = folder.images()
     pred = model.predict(images, folder.intrinsics, keyframe=0)
     return folder, images, pred
 
 
-@pytest.mark.skipif(not HAVE_SHIPPED, reason=f"shipped checkpoint {SHIPPED}.safetensors not trained yet")
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"real demo clips not found at {REAL}")
-@pytest.mark.parametrize("clip", [
-    "kitti_0", "kitti_1", "nyu_0",
-    # a known limitation of the shipped cpu model, trained on SynthDrive driving clips only: on this
-    # indoor clip (hand-held motion, 4:3 frames squashed to 3:1) its poses warp worse than the
-    # identity (22.4 vs 17.4); strict, so a model that fixes it makes this test say so
-    pytest.param("scannet_0", marks=pytest.mark.xfail(strict=True, reason="driving-only model on an indoor clip")),
-])
-def test_shipped_model_is_photometrically_consistent_on_real_clips(clip):
-    folder, images, pred = _shipped_prediction(clip)
+@pytest.mark.parametrize("clip, weights", [("kitti_0", SHIPPED), ("kitti_1", SHIPPED), ("nyu_0", SHIPPED_INDOOR),
+                                           ("scannet_0", SHIPPED_INDOOR)])
+def test_shipped_models_are_photometrically_consistent_on_real_clips(clip, weights):
+    """Each clip with the model made for it: driving for KITTI, indoor for NYU and ScanNet."""
+    if not weights.with_name(weights.name + ".safetensors").is_file():
+        pytest.skip(f"shipped checkpoint {weights}.safetensors not trained yet")
+    folder, images, pred = _shipped_prediction(clip, weights)
     err = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
     assert err["predicted"] < err["identity"], err
 

@@ -1,0 +1,175 @@
+"""The indoor models side by side: SynthRoom's test split and the real indoor demo clips.
+
+For each checkpoint (DeepV2cD and the DeepV2D baseline):
+
+- SynthRoom's fixed test split (64 clips at the model's size, dense ground truth, per-image median
+  scaling, 0.2-10 m): the seven depth metrics, sparsification (AUSE of sigma, entropy and a random
+  order; the oracle's is 0 by definition), sigma's calibration, pose errors of the keyframe-to-neighbour pairs (rotation, with the
+  identity poses' rotation error beside it, translation direction), per kind of camera motion too,
+  and ATE / RPE of each 5-frame trajectory as ``evo`` computes them (similarity-aligned ATE, RPE
+  over consecutive frames, after the same scale);
+- the indoor demo clips of ``../shared/data/real`` (NYU, ScanNet; no ground truth): the warp error
+  with the predicted depth and poses over the one with identity poses, and over a constant depth.
+
+    python benchmarks/indoor.py --checkpoint NAME=PATH [--checkpoint NAME=PATH ...] \\
+        [--clips 64] [--out benchmarks/results/indoor]
+
+Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = ROOT.parent / "shared" / "data" / "real"
+INDOOR_CLIPS = ("nyu_0", "scannet_0")
+
+
+def _depth_block(results: dict) -> dict:
+    sparse = results["sparsification"]
+    out = {k: results["depth"][k] for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
+    for name in ("sigma", "entropy", "random"):
+        if sparse.get(name):
+            out[f"ause_{name}"] = sparse[name]["abs_rel"]["ause"]
+    cal = results.get("calibration") or {}
+    if cal:
+        out["calibration_error"] = cal["calibration_error"]
+        out["sigma_scale"] = cal["sigma_scale"]
+    out["images"] = results["count"]
+    return out
+
+
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None and not math.isnan(v)]
+    return float(np.mean(values)) if values else None
+
+
+def pose_block(model, dataset) -> dict:
+    """Pose errors per kind of motion and ATE / RPE (evo) of every clip's trajectory."""
+    from deepv2cd.eval.poses import pose_errors
+    from deepv2cd.eval.trajectory import trajectory_errors
+
+    per_motion: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for i in range(len(dataset)):
+        clip = dataset[i]
+        pred = model.predict(clip.images, clip.intrinsics, keyframe=0)
+        e = pose_errors(pred.poses[0], clip.poses)
+        motion = clip.meta["motion"]
+        for key in ("rot_deg", "identity_rot_deg", "trans_dir_deg"):
+            per_motion[motion][key] += e[key].flatten().tolist()
+        order = np.argsort(clip.meta["frame_ids"])  # back to temporal order for the trajectory
+        traj = trajectory_errors(pred.poses[0][order].double(), clip.poses[order].double())
+        for key in ("ate_m", "rpe_m", "rpe_deg", "identity_rpe_deg"):
+            per_motion[motion][key].append(traj[key])
+    keys = ("rot_deg", "identity_rot_deg", "trans_dir_deg", "ate_m", "rpe_m", "rpe_deg", "identity_rpe_deg")
+    out = {"all": {k: _mean([v for m in per_motion.values() for v in m[k]]) for k in keys}}
+    for motion, values in sorted(per_motion.items()):
+        out[motion] = {k: _mean(values[k]) for k in keys}
+        out[motion]["clips"] = len(values["ate_m"])
+    return out
+
+
+def demo_clip(model, folder: Path) -> dict:
+    from real_clips import evaluate_clip  # beside this script (run as python benchmarks/indoor.py)
+
+    r = evaluate_clip(model, folder, None)
+    photo = r["photometric"]
+    return {"warp_vs_identity": photo["predicted"] / photo["identity"],
+            "warp_vs_constant_depth": photo["predicted"] / photo["constant_depth"],
+            "rotation_max_deg": r["rotation_max_deg"], "depth_median": r["depth_median"]}
+
+
+def evaluate_checkpoint(path: str, clips: int) -> dict:
+    from deepv2cd.data.registry import DataRequest, build_dataset
+    from deepv2cd.eval import evaluate
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(path).eval()
+    cfg = model.config
+    size = (cfg.height, cfg.width)
+    test = build_dataset(DataRequest(name="synthroom", split="test", frames=cfg.frames, size=size, limit=clips))
+    row: dict = {"checkpoint": path, "size": list(size), "frames": cfg.frames}
+    row["synthroom_test"] = _depth_block(evaluate(model, test, "synthroom", None, progress=False, report=False))
+    with torch.inference_mode():
+        row["synthroom_poses"] = pose_block(model, test)
+    row["demo_clips"] = {name: demo_clip(model, REAL / name) for name in INDOOR_CLIPS if (REAL / name).is_dir()}
+    return row
+
+
+def _f(v, digits=3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def markdown(rows: dict) -> str:
+    lines = ["# Indoor models", "",
+             "SynthRoom test: 64 clips of 5 frames at the model's size, dense ground truth, per-image median "
+             "scaling, (0.2, 10) m. Poses: keyframe-to-neighbour pairs (rotation error, the identity poses' "
+             "rotation error, translation direction); ATE (sim3-aligned) and RPE (consecutive frames) of each "
+             "5-frame trajectory by evo, averaged over clips. Demo: DeepV2D's NYU and ScanNet clips, warp error "
+             "with the predicted depth and poses / with identity poses and / with a constant depth (< 1 is better).",
+             "", "| model | abs rel | δ1 | AUSE σ / ent. / rand. | cal. err. | rot ° (identity) | t dir ° | "
+             "ATE m | RPE m / ° | NYU warp÷id. / warp÷const. | ScanNet warp÷id. / warp÷const. |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        d, p = r["synthroom_test"], r["synthroom_poses"]["all"]
+        demo = r["demo_clips"]
+        cells = []
+        for clip in INDOOR_CLIPS:
+            c = demo.get(clip)
+            cells.append("-" if c is None else f"{_f(c['warp_vs_identity'], 2)} / {_f(c['warp_vs_constant_depth'], 2)}")
+        lines.append(
+            f"| {name} | {_f(d['abs_rel'])} | {_f(d['a1'])} | {_f(d.get('ause_sigma'), 4)} / "
+            f"{_f(d.get('ause_entropy'), 4)} / {_f(d.get('ause_random'), 4)} | "
+            f"{_f(d.get('calibration_error'))} | {_f(p['rot_deg'], 2)} ({_f(p['identity_rot_deg'], 2)}) | "
+            f"{_f(p['trans_dir_deg'], 1)} | {_f(p['ate_m'], 4)} | {_f(p['rpe_m'], 4)} / {_f(p['rpe_deg'], 2)} | "
+            f"{cells[0]} | {cells[1]} |")
+    lines += ["", "Poses per kind of camera motion (rotation error ° (identity) / translation direction ° / "
+              "ATE m):", "", "| model | " + " | ".join(_MOTIONS) + " |", "|---|" + "---|" * len(_MOTIONS)]
+    for name, r in rows.items():
+        cells = []
+        for motion in _MOTIONS:
+            m = r["synthroom_poses"].get(motion)
+            cells.append("-" if m is None else f"{_f(m['rot_deg'], 2)} ({_f(m['identity_rot_deg'], 2)}) / "
+                                               f"{_f(m['trans_dir_deg'], 1)} / {_f(m['ate_m'], 3)}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+_MOTIONS = ("walk", "sideways", "backward", "rotate", "still", "free")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", action="append", required=True, metavar="NAME=PATH")
+    p.add_argument("--clips", type=int, default=64, help="clips of the test split (default: all 64)")
+    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "indoor"))
+    args = p.parse_args(argv)
+    from deepv2cd.utils.atomic import atomic_write_text
+
+    rows = {}
+    out = Path(args.out)
+    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    for item in args.checkpoint:
+        name, _, path = item.partition("=")
+        if not path:
+            raise SystemExit(f"--checkpoint: expected NAME=PATH, got {item!r}")
+        rows[name] = evaluate_checkpoint(path, args.clips)
+        print(f"{name}: " + json.dumps({k: v for k, v in rows[name].items() if k != "checkpoint"}), file=sys.stderr)
+    merged = {**previous.get("models", {}), **rows}
+    atomic_write_text(out.with_suffix(".json"), json.dumps({"models": merged}, indent=1) + "\n")
+    atomic_write_text(out.with_suffix(".md"), markdown(merged))
+    print(markdown(merged))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

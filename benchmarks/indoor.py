@@ -7,7 +7,8 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline):
   order; the oracle's is 0 by definition), sigma's calibration, pose errors of the keyframe-to-neighbour pairs (rotation, with the
   identity poses' rotation error beside it, translation direction), per kind of camera motion too,
   and ATE / RPE of each 5-frame trajectory as ``evo`` computes them (similarity-aligned ATE, RPE
-  over consecutive frames, after the same scale);
+  over consecutive frames, after the same scale); the pose errors of 3-frame clips of the same
+  rooms; the abs rel of a constant depth for reference;
 - the indoor demo clips of ``../shared/data/real`` (NYU, ScanNet; no ground truth): the warp error
   with the predicted depth and poses over the one with identity poses, and over a constant depth.
 
@@ -59,9 +60,13 @@ def pose_block(model, dataset) -> dict:
     from deepv2cd.eval.trajectory import trajectory_errors
 
     per_motion: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    constant = []
     for i in range(len(dataset)):
         clip = dataset[i]
         pred = model.predict(clip.images, clip.intrinsics, keyframe=0)
+        # the reference a depth map must beat: one constant depth (after median scaling: the median)
+        gt = clip.depth[(clip.depth > 0.2) & (clip.depth < 10.0)]
+        constant.append(float(((gt.median() - gt).abs() / gt).mean()))
         e = pose_errors(pred.poses[0], clip.poses)
         motion = clip.meta["motion"]
         for key in ("rot_deg", "identity_rot_deg", "trans_dir_deg"):
@@ -72,6 +77,7 @@ def pose_block(model, dataset) -> dict:
             per_motion[motion][key].append(traj[key])
     keys = ("rot_deg", "identity_rot_deg", "trans_dir_deg", "ate_m", "rpe_m", "rpe_deg", "identity_rpe_deg")
     out = {"all": {k: _mean([v for m in per_motion.values() for v in m[k]]) for k in keys}}
+    out["all"]["constant_depth_abs_rel"] = _mean(constant)
     for motion, values in sorted(per_motion.items()):
         out[motion] = {k: _mean(values[k]) for k in keys}
         out[motion]["clips"] = len(values["ate_m"])
@@ -101,6 +107,9 @@ def evaluate_checkpoint(path: str, clips: int) -> dict:
     row["synthroom_test"] = _depth_block(evaluate(model, test, "synthroom", None, progress=False, report=False))
     with torch.inference_mode():
         row["synthroom_poses"] = pose_block(model, test)
+        # 3-frame clips of the same rooms, as hand-held benchmarks cut them
+        three = build_dataset(DataRequest(name="synthroom", split="test", frames=3, size=size, limit=clips))
+        row["synthroom_poses_3"] = pose_block(model, three)
     row["demo_clips"] = {name: demo_clip(model, REAL / name) for name in INDOOR_CLIPS if (REAL / name).is_dir()}
     return row
 
@@ -116,21 +125,24 @@ def markdown(rows: dict) -> str:
              "rotation error, translation direction); ATE (sim3-aligned) and RPE (consecutive frames) of each "
              "5-frame trajectory by evo, averaged over clips. Demo: DeepV2D's NYU and ScanNet clips, warp error "
              "with the predicted depth and poses / with identity poses and / with a constant depth (< 1 is better).",
-             "", "| model | abs rel | δ1 | AUSE σ / ent. / rand. | cal. err. | rot ° (identity) | t dir ° | "
-             "ATE m | RPE m / ° | NYU warp÷id. / warp÷const. | ScanNet warp÷id. / warp÷const. |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "", "| model | abs rel (constant) | δ1 | AUSE σ / ent. / rand. | cal. err. | rot ° (identity) | t dir ° | "
+             "3 frames: rot ° (identity) / t dir ° | ATE m | RPE m / ° | NYU warp÷id. / warp÷const. | "
+             "ScanNet warp÷id. / warp÷const. |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        d, p = r["synthroom_test"], r["synthroom_poses"]["all"]
+        d, p, p3 = r["synthroom_test"], r["synthroom_poses"]["all"], r["synthroom_poses_3"]["all"]
         demo = r["demo_clips"]
         cells = []
         for clip in INDOOR_CLIPS:
             c = demo.get(clip)
             cells.append("-" if c is None else f"{_f(c['warp_vs_identity'], 2)} / {_f(c['warp_vs_constant_depth'], 2)}")
         lines.append(
-            f"| {name} | {_f(d['abs_rel'])} | {_f(d['a1'])} | {_f(d.get('ause_sigma'), 4)} / "
+            f"| {name} | {_f(d['abs_rel'])} ({_f(p.get('constant_depth_abs_rel'))}) | {_f(d['a1'])} | "
+            f"{_f(d.get('ause_sigma'), 4)} / "
             f"{_f(d.get('ause_entropy'), 4)} / {_f(d.get('ause_random'), 4)} | "
             f"{_f(d.get('calibration_error'))} | {_f(p['rot_deg'], 2)} ({_f(p['identity_rot_deg'], 2)}) | "
-            f"{_f(p['trans_dir_deg'], 1)} | {_f(p['ate_m'], 4)} | {_f(p['rpe_m'], 4)} / {_f(p['rpe_deg'], 2)} | "
+            f"{_f(p['trans_dir_deg'], 1)} | {_f(p3['rot_deg'], 2)} ({_f(p3['identity_rot_deg'], 2)}) / "
+            f"{_f(p3['trans_dir_deg'], 1)} | {_f(p['ate_m'], 4)} | {_f(p['rpe_m'], 4)} / {_f(p['rpe_deg'], 2)} | "
             f"{cells[0]} | {cells[1]} |")
     lines += ["", "Poses per kind of camera motion (rotation error ° (identity) / translation direction ° / "
               "ATE m):", "", "| model | " + " | ".join(_MOTIONS) + " |", "|---|" + "---|" * len(_MOTIONS)]

@@ -18,6 +18,9 @@ BENCHMARKS = [
     ("model speed, memory and FLOPs", ["bench_model.py"]),
     ("accuracy: DeepV2cD vs DeepV2D on the SynthDrive test split", ["uncertainty_comparison.py"]),
     ("real clips: photometric consistency and camera motion", ["real_clips.py"]),
+    ("indoor models: SynthRoom test split and the NYU / ScanNet clips",
+     ["indoor.py", "--checkpoint", "DeepV2cD (shipped deepv2cd-indoor)=weights/deepv2cd-indoor",
+      "--checkpoint", "DeepV2D (shipped deepv2d-indoor)=weights/deepv2d-indoor"]),
 ]
 
 

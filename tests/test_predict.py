@@ -452,6 +452,13 @@ def test_model_names_and_the_depth_range_warning(tmp_path, capsys):
     if not (ROOT / (SHIPPED_MODELS["indoor"][0] + ".safetensors")).is_file():
         with pytest.raises(FileNotFoundError, match="--model indoor: weights/deepv2cd-indoor is not in this"):
             resolve_model("indoor", None)
+    else:  # found from any folder of an editable install, and it is the 4:3 indoor model
+        from deepv2cd.models.checkpoint import load_checkpoint
+
+        path = resolve_model("indoor", None)
+        assert path.name == "deepv2cd-indoor"
+        config = load_checkpoint(path)[0]
+        assert (config.height, config.width, config.min_depth, config.max_depth) == (96, 128, 0.2, 10.0)
     cfg = ModelConfig.preset("cpu")
     driving = Path(SHIPPED_MODELS["driving"][0])
     piled = [{"stats": {"at_range_ends": 0.8}}, {"stats": {"at_range_ends": 0.6}}]

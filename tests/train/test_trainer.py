@@ -190,3 +190,12 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
     grown = Trainer(bigger, tmp_path / "bigger", show_progress=False)
     assert (grown.model.config.height, grown.model.config.width) == size
     assert all(torch.equal(v, grown.model.state_dict()[k]) for k, v in model.state_dict().items())
+    # nor are the depth hypotheses weights: driving weights start a model of the indoor range, whose
+    # hypotheses are its own (0.2-10 m), not the checkpoint's
+    indoor = load_config(make_config([{**JOINT, "steps": 1}], init=str(path),
+                                     model={"min_depth": 0.2, "max_depth": 10.0, "depth_scale": 1.0,
+                                            "init_depth": 2.0}))
+    moved = Trainer(indoor, tmp_path / "indoor", show_progress=False)
+    assert all(torch.equal(v, moved.model.state_dict()[k]) for k, v in model.state_dict().items())
+    values = moved.model.depth.depth_values  # internal unit: metres * depth_scale (1 here)
+    assert float(values.min()) == pytest.approx(0.2) and float(values.max()) == pytest.approx(10.0)

@@ -30,7 +30,7 @@ EXAMPLE = """examples:
   deepv2cd synth --out synth_vk40 --clips 40 --size 192x1088
   deepv2cd eval --checkpoint CKPT --data vkitti2 --root synth_vk40   # test split: Scene19, Scene39 (5%)
   deepv2cd synth --dataset synthroom --out rooms --clips 20 --size 480x640 --depth sensor --preview
-  deepv2cd eval --model indoor --data tum-rgbd --root rooms"""
+  deepv2cd eval --checkpoint weights/deepv2cd-indoor --data tum-rgbd --root rooms"""
 
 PREVIEW_CLIPS = 4
 DATASETS = ("synthdrive", "synthroom")

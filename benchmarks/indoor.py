@@ -4,8 +4,9 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline):
 
 - SynthRoom's fixed test split (64 clips at the model's size, dense ground truth, per-image median
   scaling, 0.2-10 m): the seven depth metrics, sparsification (AUSE of sigma, entropy and a random
-  order; the oracle's is 0 by definition), sigma's calibration, pose errors of the keyframe-to-neighbour pairs (rotation, with the
-  identity poses' rotation error beside it, translation direction), per kind of camera motion too,
+  order; the oracle's is 0 by definition), sigma's calibration, pose errors of the
+  keyframe-to-neighbour pairs (rotation, with the identity poses' rotation error beside it,
+  translation direction), per kind of camera motion too,
   and ATE / RPE of each 5-frame trajectory as ``evo`` computes them (similarity-aligned ATE, RPE
   over consecutive frames, after the same scale); the pose errors of 3-frame clips of the same
   rooms; the abs rel of a constant depth for reference;

@@ -12,7 +12,7 @@ from deepv2cd.data.synthdrive.noise import band, fbm2, pulse
 from deepv2cd.data.synthdrive.render import intrinsics_for, render_frame
 from deepv2cd.data.synthdrive.scene import BUILDING, camera_pose
 from deepv2cd.data.synthdrive.scene_sampling import sample_scene
-from deepv2cd.geometry import backproject, relative_pose, reproject, transform_points, warp
+from deepv2cd.geometry import relative_pose, warp
 
 SIZE = (64, 192)
 
@@ -118,24 +118,7 @@ def test_box_depth_and_extent_match_the_closed_form():
     assert not np.any(np.isclose(fr["depth"][~inside], 20.0, rtol=1e-4) & (fr["ids"][~inside] == 0))
 
 
-def _visible(r, j):
-    """Keyframe pixels whose point is seen (not occluded) in frame j, and T_kj."""
-    k = r.key
-    poses = torch.from_numpy(r.poses)
-    T = relative_pose(poses[k][None], poses[j][None]).float()
-    K = torch.from_numpy(r.intrinsics).float()[None]
-    depth = torch.from_numpy(r.depth[k])[None]
-    X = transform_points(T, backproject(depth, K))
-    uv, ok = reproject(depth, T, K, return_valid=True)
-    h, w = depth.shape[1:]
-    ui, vi = uv[..., 0].round().long(), uv[..., 1].round().long()
-    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h) & ok
-    dj = torch.from_numpy(r.depth[j])[vi.clamp(0, h - 1), ui.clamp(0, w - 1)]
-    seen = inside & (dj > 0) & ((dj - X[..., 2]).abs() < 0.05 * X[..., 2])
-    return seen[0], T
-
-
-def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered):
+def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered, visible_in):
     """Photometric L1 after the ground-truth warp is <= 1/3 of the identity warp's on static pixels,
     and measurably worse on moving cars (so the moving mask is right)."""
     static_gt, static_id, moving_gt = [], [], []
@@ -148,7 +131,7 @@ def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered):
         for j in range(r.num_frames):
             if j == k:
                 continue
-            seen, T = _visible(r, j)
+            seen, T = visible_in(r, j)
             img_j = torch.from_numpy(r.images[j]).permute(2, 0, 1)[None]
             warped, valid = warp(img_j, depth, T, K)
             err = (warped[0] - key_img).abs().mean(0)

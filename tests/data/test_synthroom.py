@@ -15,7 +15,7 @@ from deepv2cd.data.synthroom import MOTIONS, SPLITS, SynthRoom, sample_room, sim
 from deepv2cd.data.synthroom.render import render_room_frame
 from deepv2cd.data.synthroom.sensor import BASELINE, DISPARITY_NOISE, FOCAL_640
 from deepv2cd.eval.protocols import PROTOCOLS
-from deepv2cd.geometry import backproject, relative_pose, reproject, se3_log, transform_points, warp
+from deepv2cd.geometry import backproject, se3_log, warp
 
 SIZE = (48, 64)
 
@@ -81,22 +81,7 @@ def test_floor_and_wall_depths_match_the_closed_form():
     assert checked["floor"] > 50 and checked["wall"] > 50, checked
 
 
-def _visible(r, j):
-    k = r.key
-    poses = torch.from_numpy(r.poses)
-    T = relative_pose(poses[k][None], poses[j][None]).float()
-    K = torch.from_numpy(r.intrinsics).float()[None]
-    depth = torch.from_numpy(r.depth[k])[None]
-    X = transform_points(T, backproject(depth, K))
-    uv, ok = reproject(depth, T, K, return_valid=True)
-    h, w = depth.shape[1:]
-    ui, vi = uv[..., 0].round().long(), uv[..., 1].round().long()
-    inside = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h) & ok
-    dj = torch.from_numpy(r.depth[j])[vi.clamp(0, h - 1), ui.clamp(0, w - 1)]
-    return (inside & (dj > 0) & ((dj - X[..., 2]).abs() < 0.05 * X[..., 2]))[0], T
-
-
-def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered):
+def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered, visible_in):
     """Textures are fixed to the surfaces: the ground-truth warp explains static pixels far better
     than identity, and moving pixels (walkers, swinging doors) worse than static ones."""
     static_gt, static_id, moving_gt = [], [], []
@@ -111,7 +96,7 @@ def test_warping_with_true_depth_and_poses_explains_static_pixels(rendered):
         for j in range(r.num_frames):
             if j == k:
                 continue
-            seen, T = _visible(r, j)
+            seen, T = visible_in(r, j)
             img_j = torch.from_numpy(r.images[j]).permute(2, 0, 1)[None]
             warped, valid = warp(img_j, depth, T, K)
             err = (warped[0] - key_img).abs().mean(0)

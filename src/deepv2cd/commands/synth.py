@@ -78,6 +78,16 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(im)
 
 
+def _tile_grid(rows: list[list[np.ndarray]]) -> np.ndarray:
+    """Rows of equal-sized tiles as one image, 4 white pixels between tiles and rows."""
+    lines = []
+    for tiles in rows:
+        gap = np.full((tiles[0].shape[0], 4, 3), 255, np.uint8)
+        line = np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
+        lines.extend([line, np.full((4, line.shape[1], 3), 255, np.uint8)])
+    return np.concatenate(lines[:-1], axis=0)
+
+
 def contact_sheet(clips) -> np.ndarray:
     """``[H', W', 3]`` uint8: one row per rendered clip: RGB, dense depth, lidar, moving cars."""
     from ..viz import colorize
@@ -96,10 +106,8 @@ def contact_sheet(clips) -> np.ndarray:
         tiles = [_label(rgb, f"clip {i} rgb"), _label(depth, "dense depth 0-80 m"),
                  _label(lidar, f"lidar {hits[r.below_horizon[k]].mean():.0%} below horizon"),
                  _label(moving, "moving (red), glass (cyan)")]
-        gap = np.full((rgb.shape[0], 4, 3), 255, np.uint8)
-        row = np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
-        rows.extend([row, np.full((4, row.shape[1], 3), 255, np.uint8)])
-    return np.concatenate(rows[:-1], axis=0)
+        rows.append(tiles)
+    return _tile_grid(rows)
 
 
 def room_contact_sheet(clips) -> np.ndarray:
@@ -121,10 +129,8 @@ def room_contact_sheet(clips) -> np.ndarray:
         tiles = [_label(rgb, f"clip {i} {r.motion}"), _label(depth, "depth 0-10 m"),
                  _label(sensed, f"RGB-D sensor, {holes.mean():.0%} holes"),
                  _label(moving, "moving (red), shiny (cyan)")]
-        gap = np.full((rgb.shape[0], 4, 3), 255, np.uint8)
-        row = np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
-        rows.extend([row, np.full((4, row.shape[1], 3), 255, np.uint8)])
-    return np.concatenate(rows[:-1], axis=0)
+        rows.append(tiles)
+    return _tile_grid(rows)
 
 
 def _write_rooms(args, size, out: Path) -> list:

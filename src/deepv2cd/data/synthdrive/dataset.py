@@ -50,7 +50,44 @@ def _check_speed(speed) -> tuple[float, float]:
     return lo, hi
 
 
-class SynthDrive(Dataset):
+def split_seed(name: str, splits: dict[str, tuple[int, int]]) -> tuple[int, int]:
+    """``(seed, clips)`` of a procedural data set's standing split ``name``."""
+    if name not in splits:
+        raise ValueError(f"split: expected one of {', '.join(splits)}, got {name!r}")
+    return splits[name]
+
+
+class SeededClips(Dataset):
+    """What the procedural data sets share: ``num_clips`` clips, clip ``i`` a pure function of ``(seed, i)``."""
+
+    def _set_common(self, num_clips: int, frames: int, size, seed: int, gt: str, gt_kinds: tuple[str, ...]) -> None:
+        if int(num_clips) < 0:
+            raise ValueError(f"num_clips: expected a number >= 0, got {num_clips}")
+        if int(frames) < 2:
+            raise ValueError(f"frames: expected at least 2 frames per clip, got {frames}")
+        if gt not in gt_kinds:
+            raise ValueError(f"gt: expected one of {', '.join(gt_kinds)}, got {gt!r}")
+        if int(seed) < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+        self.num_clips = int(num_clips)
+        self.frames = int(frames)
+        self.size = _check_size(size)
+        self.seed = int(seed)
+        self.gt = gt
+
+    def __len__(self) -> int:
+        return self.num_clips
+
+    def _index(self, index: int) -> int:
+        i = int(index)
+        if i < 0:
+            i += self.num_clips
+        if not 0 <= i < self.num_clips:
+            raise IndexError(f"index {index} out of range for {type(self).__name__} with {self.num_clips} clips")
+        return i
+
+
+class SynthDrive(SeededClips):
     """Procedural dynamic driving clips with dense depth, moving-object masks and a simulated lidar.
 
     Args:
@@ -78,19 +115,7 @@ class SynthDrive(Dataset):
 
     def __init__(self, num_clips: int, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, seed: int = 0,
                  gt: str = "dense", speed: tuple[float, float] = DEFAULT_SPEED):
-        if int(num_clips) < 0:
-            raise ValueError(f"num_clips: expected a number >= 0, got {num_clips}")
-        if int(frames) < 2:
-            raise ValueError(f"frames: expected at least 2 frames per clip, got {frames}")
-        if gt not in GT_KINDS:
-            raise ValueError(f"gt: expected one of {', '.join(GT_KINDS)}, got {gt!r}")
-        if int(seed) < 0:
-            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
-        self.num_clips = int(num_clips)
-        self.frames = int(frames)
-        self.size = _check_size(size)
-        self.seed = int(seed)
-        self.gt = gt
+        self._set_common(num_clips, frames, size, seed, gt, GT_KINDS)
         self.speed = _check_speed(speed)
 
     @classmethod
@@ -102,21 +127,8 @@ class SynthDrive(Dataset):
         model's input size. ``speed`` (metres per frame) widens or narrows the camera's speed range
         for training; the default keeps the standing clips.
         """
-        if name not in SPLITS:
-            raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {name!r}")
-        seed, count = SPLITS[name]
+        seed, count = split_seed(name, SPLITS)
         return cls(count, frames=frames, size=size, seed=seed, gt=gt, speed=speed)
-
-    def __len__(self) -> int:
-        return self.num_clips
-
-    def _index(self, index: int) -> int:
-        i = int(index)
-        if i < 0:
-            i += self.num_clips
-        if not 0 <= i < self.num_clips:
-            raise IndexError(f"index {index} out of range for SynthDrive with {self.num_clips} clips")
-        return i
 
     def scene(self, index: int) -> Scene:
         """The scene of clip ``index`` (geometry, cars, camera path, light)."""

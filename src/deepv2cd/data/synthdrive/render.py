@@ -93,6 +93,27 @@ def _sky(light, dx, dy, dz, clouds: bool = True) -> np.ndarray:
     return col.astype(np.float32)
 
 
+def cast_pixels(scene: Scene, pose: np.ndarray, tau: float, intrinsics, size: tuple[int, int]):
+    """Cast a camera's pixel rays into ``scene`` at frame ``tau``.
+
+    Returns:
+        ``(grid, t [H, W], ids [H, W], hit, P, rays)``: the :class:`PixelGrid`, the z-depth and
+        primitive of every pixel, the flat indices of the pixels that hit something (not sky), their
+        world points ``[n, 3]`` and their :class:`Rays` (for texture footprints).
+    """
+    h, w = size
+    grid = PixelGrid(pose, intrinsics, h, w)
+    t, ids = cast(grid, scene, tau)
+    hit = np.flatnonzero(ids.reshape(-1) != SKY_ID)
+    d = np.stack([grid.dx.reshape(-1)[hit], grid.dy.reshape(-1)[hit], grid.dz.reshape(-1)[hit]], 1)
+    tt = t.reshape(-1)[hit]
+    P = grid.origin[None, :] + tt[:, None].astype(np.float64) * d
+    fx, fy = float(intrinsics[0]), float(intrinsics[1])
+    r_wc = pose[:3, :3].T
+    rays = Rays(d, tt, (r_wc[:, 0] / fx).astype(np.float32), (r_wc[:, 1] / fy).astype(np.float32))
+    return grid, t, ids, hit, P, rays
+
+
 def render_frame(scene: Scene, pose: np.ndarray, tau: float, intrinsics, size: tuple[int, int]) -> dict:
     """Linear radiance and ground truth of one frame.
 
@@ -101,17 +122,10 @@ def render_frame(scene: Scene, pose: np.ndarray, tau: float, intrinsics, size: t
         ``semantic``, ``below_horizon`` (all ``[H, W]``).
     """
     h, w = size
-    grid = PixelGrid(pose, intrinsics, h, w)
-    t, ids = cast(grid, scene, tau)
+    grid, t, ids, hit, P, rays = cast_pixels(scene, pose, tau, intrinsics, size)
     light = scene.light
     flat_ids = ids.reshape(-1)
-    hit = np.flatnonzero(flat_ids != SKY_ID)
-    d = np.stack([grid.dx.reshape(-1)[hit], grid.dy.reshape(-1)[hit], grid.dz.reshape(-1)[hit]], 1)
-    tt = t.reshape(-1)[hit]
-    P = grid.origin[None, :] + tt[:, None].astype(np.float64) * d
-    fx, fy = float(intrinsics[0]), float(intrinsics[1])
-    r_wc = pose[:3, :3].T
-    rays = Rays(d, tt, (r_wc[:, 0] / fx).astype(np.float32), (r_wc[:, 1] / fy).astype(np.float32))
+    d, tt = rays.d, rays.t
     surf = surface(scene, flat_ids[hit], P, tau, rays)
 
     n = surf.normal

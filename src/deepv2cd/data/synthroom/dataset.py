@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
 
 from ..clip import Clip
-from ..synthdrive.dataset import _check_size
+from ..synthdrive.dataset import SeededClips, split_seed
 from .render import RenderedRoom, render_room
 from .sampling import sample_room
 from .scene import MOTIONS, RoomScene
@@ -29,7 +28,7 @@ DEFAULT_SIZE = (480, 640)  # NYU, ScanNet's and TUM RGB-D's 4:3 frames
 GT_KINDS = ("dense", "sensor")
 
 
-class SynthRoom(Dataset):
+class SynthRoom(SeededClips):
     """Procedural rooms seen by a hand-held camera, with dense depth, a simulated RGB-D depth and
     masks of what moves.
 
@@ -56,42 +55,17 @@ class SynthRoom(Dataset):
 
     def __init__(self, num_clips: int, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, seed: int = 0,
                  gt: str = "dense", motion: str | None = None):
-        if int(num_clips) < 0:
-            raise ValueError(f"num_clips: expected a number >= 0, got {num_clips}")
-        if int(frames) < 2:
-            raise ValueError(f"frames: expected at least 2 frames per clip, got {frames}")
-        if gt not in GT_KINDS:
-            raise ValueError(f"gt: expected one of {', '.join(GT_KINDS)}, got {gt!r}")
-        if int(seed) < 0:
-            raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+        self._set_common(num_clips, frames, size, seed, gt, GT_KINDS)
         if motion is not None and motion not in MOTIONS:
             raise ValueError(f"motion: expected one of {', '.join(MOTIONS)} or None, got {motion!r}")
-        self.num_clips = int(num_clips)
-        self.frames = int(frames)
-        self.size = _check_size(size)
-        self.seed = int(seed)
-        self.gt = gt
         self.motion = motion
 
     @classmethod
     def split(cls, name: str, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, gt: str = "dense",
               motion: str | None = None) -> SynthRoom:
         """The standing ``"train"`` / ``"val"`` / ``"test"`` split (seeds and sizes: module constants)."""
-        if name not in SPLITS:
-            raise ValueError(f"split: expected one of {', '.join(SPLITS)}, got {name!r}")
-        seed, count = SPLITS[name]
+        seed, count = split_seed(name, SPLITS)
         return cls(count, frames=frames, size=size, seed=seed, gt=gt, motion=motion)
-
-    def __len__(self) -> int:
-        return self.num_clips
-
-    def _index(self, index: int) -> int:
-        i = int(index)
-        if i < 0:
-            i += self.num_clips
-        if not 0 <= i < self.num_clips:
-            raise IndexError(f"index {index} out of range for SynthRoom with {self.num_clips} clips")
-        return i
 
     def scene(self, index: int) -> RoomScene:
         """The room of clip ``index`` (geometry, movers, camera path, light)."""

@@ -14,9 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..synthdrive.raycast import SKY_ID, PixelGrid, cast
-from ..synthdrive.render import _expose, intrinsics_for
-from ..synthdrive.surface_geometry import Rays
+from ..synthdrive.render import _expose, cast_pixels, intrinsics_for
 from .scene import RoomScene
 from .sensor import simulate_rgbd
 from .shading import room_surface, shade
@@ -65,16 +63,10 @@ def render_room_frame(scene: RoomScene, pose: np.ndarray, tau: float, intrinsics
     ``shiny``, ``luma``, ``incidence``)."""
     h, w = size
     snap = scene.at(tau)
-    grid = PixelGrid(pose, intrinsics, h, w)
-    t, ids = cast(grid, snap, 0.0)
+    # the room is closed: every ray hits, unless it leaves by a gap
+    _, t, ids, hit, P, rays = cast_pixels(snap, pose, 0.0, intrinsics, size)
     flat = ids.reshape(-1)
-    hit = np.flatnonzero(flat != SKY_ID)  # the room is closed: every ray hits, unless it leaves by a gap
-    d = np.stack([grid.dx.reshape(-1)[hit], grid.dy.reshape(-1)[hit], grid.dz.reshape(-1)[hit]], 1)
-    tt = t.reshape(-1)[hit]
-    P = grid.origin[None, :] + tt[:, None].astype(np.float64) * d
-    fx, fy = float(intrinsics[0]), float(intrinsics[1])
-    r_wc = pose[:3, :3].T
-    rays = Rays(d, tt, (r_wc[:, 0] / fx).astype(np.float32), (r_wc[:, 1] / fy).astype(np.float32))
+    d, tt = rays.d, rays.t
     surf = room_surface(snap, scene.floor, flat[hit], P, rays)
     radiance = np.zeros((h * w, 3), np.float32)
     radiance[hit] = shade(surf, P, scene.light)

@@ -1,7 +1,8 @@
 """SynthRoom: procedural hand-held indoor clips with dense depth, an RGB-D sensor model and movers.
 
 It shares SynthDrive's ray caster, noise and exposure. Modules: :mod:`.scene` (types, materials),
-:mod:`.sampling` (rooms, furniture, camera paths), :mod:`.shading` (textures and light),
+:mod:`.sampling` (rooms and what is in them), :mod:`.furniture` (items in their own frame),
+:mod:`.camera` (hand-held paths), :mod:`.shading` (textures and light),
 :mod:`.render` (frames and ground truth), :mod:`.sensor` (the RGB-D depth) and :mod:`.dataset`.
 """
 

@@ -20,9 +20,10 @@ Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
+
+from _compare import compare, depth_block  # beside this script (run as python benchmarks/driving.py)
+from _compare import f as _f
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -31,21 +32,14 @@ VAL_SPLIT = ROOT / "configs" / "splits" / "kitti_traffic_val.txt"
 
 
 def _depth_block(results: dict) -> dict:
-    sparse = results["sparsification"]
-    out = {k: results["depth"][k] for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
-    for name in ("sigma", "entropy", "random", "oracle"):
-        if sparse.get(name):
-            out[f"ause_{name}"] = sparse[name]["abs_rel"]["ause"]
+    out = depth_block(results, ("sigma", "entropy", "random", "oracle"))
     cal = results.get("calibration") or {}
     if cal:
-        out["calibration_error"] = cal["calibration_error"]
-        out["sigma_scale"] = cal["sigma_scale"]
         out["coverage"] = {k: v["observed"] for k, v in cal["coverage"].items()}
     poses = results.get("poses") or {}
     for k in ("rot_deg", "identity_rot_deg", "trans_dir_deg", "trans_m"):
         if k in poses:
             out[f"pose_{k}"] = poses[k]
-    out["images"] = results["count"]
     return out
 
 
@@ -80,10 +74,6 @@ def demo_clip(model, folder_path: Path) -> dict:
     r = evaluate_clip(model, folder_path, None)
     return {"warp_vs_identity": r["photometric"]["predicted"] / r["photometric"]["identity"],
             "axial_mean": r["axial_mean"], "axial_min": r["axial_min"], "rotation_max_deg": r["rotation_max_deg"]}
-
-
-def _f(v, digits=3) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def markdown(rows: dict) -> str:
@@ -125,22 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "driving"))
     p.add_argument("--reports", default=None, help="folder for the real frames' eval reports (default: none)")
     args = p.parse_args(argv)
-    from deepv2cd.utils.atomic import atomic_write_text
-
-    rows = {}
-    out = Path(args.out)
-    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
-    for item in args.checkpoint:
-        name, _, path = item.partition("=")
-        if not path:
-            raise SystemExit(f"--checkpoint: expected NAME=PATH, got {item!r}")
-        rows[name] = evaluate_checkpoint(path, args.poses_root, Path(args.reports) if args.reports else None)
-        print(f"{name}: " + json.dumps({k: v for k, v in rows[name].items() if k != "checkpoint"}), file=sys.stderr)
-    merged = {**previous.get("models", {}), **rows}
-    atomic_write_text(out.with_suffix(".json"), json.dumps({"models": merged}, indent=1) + "\n")
-    atomic_write_text(out.with_suffix(".md"), markdown(merged))
-    print(markdown(merged))
-    return 0
+    reports = Path(args.reports) if args.reports else None
+    return compare(args.checkpoint, Path(args.out), lambda path: evaluate_checkpoint(path, args.poses_root, reports),
+                   markdown)
 
 
 if __name__ == "__main__":

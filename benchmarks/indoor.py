@@ -22,32 +22,18 @@ Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import torch
+from _compare import compare, depth_block  # beside this script (run as python benchmarks/indoor.py)
+from _compare import f as _f
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared" / "data" / "real"
 INDOOR_CLIPS = ("nyu_0", "scannet_0")
-
-
-def _depth_block(results: dict) -> dict:
-    sparse = results["sparsification"]
-    out = {k: results["depth"][k] for k in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")}
-    for name in ("sigma", "entropy", "random"):
-        if sparse.get(name):
-            out[f"ause_{name}"] = sparse[name]["abs_rel"]["ause"]
-    cal = results.get("calibration") or {}
-    if cal:
-        out["calibration_error"] = cal["calibration_error"]
-        out["sigma_scale"] = cal["sigma_scale"]
-    out["images"] = results["count"]
-    return out
 
 
 def _mean(values) -> float | None:
@@ -105,7 +91,7 @@ def evaluate_checkpoint(path: str, clips: int) -> dict:
     size = (cfg.height, cfg.width)
     test = build_dataset(DataRequest(name="synthroom", split="test", frames=cfg.frames, size=size, limit=clips))
     row: dict = {"checkpoint": path, "size": list(size), "frames": cfg.frames}
-    row["synthroom_test"] = _depth_block(evaluate(model, test, "synthroom", None, progress=False, report=False))
+    row["synthroom_test"] = depth_block(evaluate(model, test, "synthroom", None, progress=False, report=False))
     with torch.inference_mode():
         row["synthroom_poses"] = pose_block(model, test)
         # 3-frame clips of the same rooms, as hand-held benchmarks cut them
@@ -113,10 +99,6 @@ def evaluate_checkpoint(path: str, clips: int) -> dict:
         row["synthroom_poses_3"] = pose_block(model, three)
     row["demo_clips"] = {name: demo_clip(model, REAL / name) for name in INDOOR_CLIPS if (REAL / name).is_dir()}
     return row
-
-
-def _f(v, digits=3) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def markdown(rows: dict) -> str:
@@ -166,22 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clips", type=int, default=64, help="clips of the test split (default: all 64)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "indoor"))
     args = p.parse_args(argv)
-    from deepv2cd.utils.atomic import atomic_write_text
-
-    rows = {}
-    out = Path(args.out)
-    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
-    for item in args.checkpoint:
-        name, _, path = item.partition("=")
-        if not path:
-            raise SystemExit(f"--checkpoint: expected NAME=PATH, got {item!r}")
-        rows[name] = evaluate_checkpoint(path, args.clips)
-        print(f"{name}: " + json.dumps({k: v for k, v in rows[name].items() if k != "checkpoint"}), file=sys.stderr)
-    merged = {**previous.get("models", {}), **rows}
-    atomic_write_text(out.with_suffix(".json"), json.dumps({"models": merged}, indent=1) + "\n")
-    atomic_write_text(out.with_suffix(".md"), markdown(merged))
-    print(markdown(merged))
-    return 0
+    return compare(args.checkpoint, Path(args.out), lambda path: evaluate_checkpoint(path, args.clips), markdown)
 
 
 if __name__ == "__main__":

@@ -137,10 +137,12 @@ def check_options(name: str, options: dict) -> None:
         except ValueError as exc:
             raise ValueError(f"data_options.{exc}") from None
     if "motion" in options:
-        from .synthroom.scene import MOTIONS
+        from .synthroom.scene import check_motion
 
-        if options["motion"] is not None and options["motion"] not in MOTIONS:
-            raise ValueError(f"data_options.motion: expected one of {', '.join(MOTIONS)}, got {options['motion']!r}")
+        try:
+            check_motion(options["motion"])
+        except ValueError as exc:
+            raise ValueError(f"data_options.{exc}") from None
 
 
 def build_dataset(req: DataRequest) -> Dataset:

@@ -164,12 +164,24 @@ class SynthDrive(SeededClips):
 
 def rendered_to_clip(r: RenderedClip, gt: str = "dense", meta: dict | None = None) -> Clip:
     """A :class:`Clip` (keyframe first) from a rendered clip."""
+    return clip_from_render(r, gt, r.lidar if gt == "lidar" else None, meta)
+
+
+def clip_from_render(r, gt: str, sparse: dict | None, meta: dict | None) -> Clip:
+    """A :class:`Clip` (keyframe first) from a rendered SynthDrive or SynthRoom clip.
+
+    Args:
+        r: a rendered clip (``images``, ``depth``, ``dynamic``, ``poses``, ``intrinsics``, ``key``, ``order()``).
+        gt: the kind of ground truth, recorded in ``meta["gt"]``.
+        sparse: temporal frame -> the sensor's depth (lidar, RGB-D) that ``depth`` holds, or None
+            for the dense depth.
+    """
     order = r.order()
     dense = torch.from_numpy(r.depth[r.key].copy())
-    if gt == "lidar":
-        if r.key not in r.lidar:
-            raise ValueError("gt='lidar': the rendered clip has no lidar scan of its keyframe")
-        depth = torch.from_numpy(r.lidar[r.key].copy())
+    if sparse is not None:
+        if r.key not in sparse:
+            raise ValueError(f"gt={gt!r}: the rendered clip has no {gt} depth of its keyframe")
+        depth = torch.from_numpy(sparse[r.key].copy())
     else:
         depth = dense.clone()
     images = torch.from_numpy(np.ascontiguousarray(r.images[order].transpose(0, 3, 1, 2)))

@@ -9,13 +9,12 @@ splits use their own seeds, so no clip is in two of them.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ..clip import Clip
-from ..synthdrive.dataset import SeededClips, split_seed
+from ..synthdrive.dataset import SeededClips, clip_from_render, split_seed
 from .render import RenderedRoom, render_room
 from .sampling import sample_room
-from .scene import MOTIONS, RoomScene
+from .scene import RoomScene, check_motion
 
 TRAIN_SEED = 11
 TRAIN_CLIPS = 20000
@@ -56,8 +55,7 @@ class SynthRoom(SeededClips):
     def __init__(self, num_clips: int, frames: int = 5, size: tuple[int, int] = DEFAULT_SIZE, seed: int = 0,
                  gt: str = "dense", motion: str | None = None):
         self._set_common(num_clips, frames, size, seed, gt, GT_KINDS)
-        if motion is not None and motion not in MOTIONS:
-            raise ValueError(f"motion: expected one of {', '.join(MOTIONS)} or None, got {motion!r}")
+        check_motion(motion)
         self.motion = motion
 
     @classmethod
@@ -90,18 +88,5 @@ class SynthRoom(SeededClips):
 
 
 def rendered_room_to_clip(r: RenderedRoom, gt: str = "dense", meta: dict | None = None) -> Clip:
-    """A :class:`Clip` (keyframe first) from a rendered room clip."""
-    order = r.order()
-    dense = torch.from_numpy(r.depth[r.key].copy())
-    if gt == "sensor":
-        if r.key not in r.sensor:
-            raise ValueError("gt='sensor': the rendered clip has no sensor depth of its keyframe")
-        depth = torch.from_numpy(r.sensor[r.key].copy())
-    else:
-        depth = dense.clone()
-    images = torch.from_numpy(np.ascontiguousarray(r.images[order].transpose(0, 3, 1, 2)))
-    info = dict(meta or {})
-    info.update({"gt": gt, "frame_ids": order, "keyframe": r.key, "motion": r.motion})
-    return Clip(images=images, intrinsics=torch.from_numpy(r.intrinsics.astype(np.float32)),
-                poses=torch.from_numpy(r.poses[order].astype(np.float32)), depth=depth, depth_dense=dense,
-                dynamic=torch.from_numpy(r.dynamic[r.key].copy()), meta=info)
+    """A :class:`Clip` (keyframe first) from a rendered room clip; ``meta["motion"]`` says its motion."""
+    return clip_from_render(r, gt, r.sensor if gt == "sensor" else None, {**(meta or {}), "motion": r.motion})

@@ -53,6 +53,7 @@ from .scene import (
     Door,
     RoomLight,
     RoomScene,
+    check_motion,
 )
 
 # --- the room and its walls ------------------------------------------------------------------------
@@ -232,8 +233,7 @@ def sample_room(rng: np.random.Generator, frames: int = 5, motion: str | None = 
         frames: clip length (the keyframe is temporal frame ``(frames - 1) // 2``).
         motion: force one of :data:`MOTIONS` (default: drawn with :data:`MOTION_WEIGHTS`).
     """
-    if motion is not None and motion not in MOTIONS:
-        raise ValueError(f"motion: expected one of {', '.join(MOTIONS)}, got {motion!r}")
+    check_motion(motion)
     kind = motion or MOTIONS[int(rng.choice(len(MOTIONS), p=MOTION_WEIGHTS))]
     for _ in range(50):
         extent = (rng.uniform(2.8, 7.0), rng.uniform(3.0, 8.0), rng.uniform(2.4, 3.1))

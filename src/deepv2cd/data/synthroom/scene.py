@@ -35,6 +35,12 @@ HFOV_RANGE = (54.0, 68.0)  # degrees: ScanNet (58), NYU and TUM (62-64) lie insi
 MOTIONS = ("walk", "sideways", "backward", "rotate", "still", "free")
 
 
+def check_motion(motion: str | None) -> None:
+    """Refuse a camera motion that is not one of :data:`MOTIONS` (None: the standing mix)."""
+    if motion is not None and motion not in MOTIONS:
+        raise ValueError(f"motion: expected one of {', '.join(MOTIONS)} or None, got {motion!r}")
+
+
 @dataclass
 class Door:
     """A door panel swinging about a vertical hinge: at frame ``tau`` its yaw is ``yaw0 + rate tau``."""

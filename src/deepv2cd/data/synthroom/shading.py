@@ -22,7 +22,6 @@ from .scene import (
     CEILING,
     CLOTH,
     DOOR,
-    EMISSIVE,
     FABRIC,
     LAMP,
     METAL,
@@ -94,7 +93,6 @@ def _box_albedo(material: int, p: np.ndarray, f, half: np.ndarray):
     fn = _iso(f.fu, f.fv)
     u, v = f.u, f.v
     n = len(u)
-    ones = np.ones(n, _F32)
     emission = None
     if material == WALL:
         t = 1.0 + scale * 1.5 * fbm2(u, v, fn, 0.7, 5, offset=seed)
@@ -179,7 +177,7 @@ def _box_albedo(material: int, p: np.ndarray, f, half: np.ndarray):
         return _mix(base, p[:, 6:9], amount) * t[:, None], emission
     # PLASTIC and anything else: a colour with a soft mottle, balls with a stripe
     t = 1.0 + 0.15 * fbm2(u, v, fn, 0.2, 3, offset=seed)
-    return base * t[:, None] * ones[:, None], emission
+    return base * t[:, None], emission
 
 
 def room_surface(snap: Scene, floor: np.ndarray, ids: np.ndarray, P: np.ndarray, rays: Rays | None) -> RoomSurface:
@@ -239,4 +237,4 @@ def shade(surf: RoomSurface, P: np.ndarray, light: RoomLight) -> np.ndarray:
     return np.where(emissive[:, None], surf.emission, surf.albedo * irradiance).astype(_F32)
 
 
-__all__ = ["RoomSurface", "room_surface", "shade", "EMISSIVE", "LAMP", "WINDOW"]
+__all__ = ["RoomSurface", "room_surface", "shade"]

@@ -1,0 +1,51 @@
+"""What the model-comparison benchmarks (``driving.py``, ``indoor.py``) share: the depth block of an
+evaluation, number formatting, and the NAME=PATH loop that merges its rows into ``OUT.json`` / ``OUT.md``."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+
+
+def depth_block(results: dict, orders: tuple[str, ...] = ("sigma", "entropy", "random")) -> dict:
+    """The seven depth metrics, the AUSE of each ranking in ``orders``, sigma's calibration, the count."""
+    sparse = results["sparsification"]
+    out = {k: results["depth"][k] for k in METRICS}
+    for name in orders:
+        if sparse.get(name):
+            out[f"ause_{name}"] = sparse[name]["abs_rel"]["ause"]
+    cal = results.get("calibration") or {}
+    if cal:
+        out["calibration_error"] = cal["calibration_error"]
+        out["sigma_scale"] = cal["sigma_scale"]
+    out["images"] = results["count"]
+    return out
+
+
+def f(v, digits=3) -> str:
+    """A table cell: ``v`` to ``digits`` decimals, ``-`` for none."""
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def compare(checkpoints: list[str], out: Path, evaluate: Callable[[str], dict], markdown: Callable[[dict], str]) -> int:
+    """Evaluate every ``NAME=PATH``, merge the rows into ``out.json`` (earlier rows of other names stay)
+    and write ``out.md``; prints the tables."""
+    from deepv2cd.utils.atomic import atomic_write_text
+
+    rows = {}
+    previous = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").is_file() else {}
+    for item in checkpoints:
+        name, _, path = item.partition("=")
+        if not path:
+            raise SystemExit(f"--checkpoint: expected NAME=PATH, got {item!r}")
+        rows[name] = evaluate(path)
+        print(f"{name}: " + json.dumps({k: v for k, v in rows[name].items() if k != "checkpoint"}), file=sys.stderr)
+    merged = {**previous.get("models", {}), **rows}
+    atomic_write_text(out.with_suffix(".json"), json.dumps({"models": merged}, indent=1) + "\n")
+    atomic_write_text(out.with_suffix(".md"), markdown(merged))
+    print(markdown(merged))
+    return 0

@@ -7,6 +7,7 @@ naming the argument, the expected shape and the actual one, instead of a traceba
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -53,9 +54,18 @@ def check_same(name_a: str, a: int, name_b: str, b: int) -> None:
 def check_intrinsics(name: str, intrinsics: torch.Tensor) -> None:
     """Intrinsics are ``[..., 4]`` = ``[fx, fy, cx, cy]`` with finite, positive focal lengths."""
     check_shape(name, intrinsics, ["...", 4])
-    if not torch.isfinite(intrinsics).all():
+    if intrinsics.numel() <= 64:
+        # a few rows (every geometry call): one copy to the host and Python comparisons cost a
+        # fifth of four tensor reductions
+        rows = intrinsics.detach().reshape(-1, 4).tolist()
+        finite = all(math.isfinite(v) for row in rows for v in row)
+        positive = all(row[0] > 0 and row[1] > 0 for row in rows)
+    else:
+        finite = bool(torch.isfinite(intrinsics).all())
+        positive = bool((intrinsics[..., :2] > 0).all())
+    if not finite:
         raise ValueError(f"{name}: intrinsics must be finite, got {intrinsics.tolist()}")
-    if (intrinsics[..., :2] <= 0).any():
+    if not positive:
         raise ValueError(
             f"{name}: singular intrinsics, fx and fy must be positive, got {intrinsics[..., :2].tolist()}"
         )

@@ -100,3 +100,96 @@ def test_downsample_depth_is_the_block_mean():
     d = torch.arange(64.0).view(1, 8, 8)
     low = downsample_depth(d)
     assert low.shape == (1, 2, 2) and low[0, 0, 0] == d[0, :4, :4].mean()
+
+
+def _randomise_batch_norms(module: torch.nn.Module, gen: torch.Generator) -> None:
+    """Running statistics and affine parameters far from the defaults, so a wrong fold shows."""
+    for m in module.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.running_mean.copy_(torch.randn(m.num_features, generator=gen))
+            m.running_var.copy_(torch.rand(m.num_features, generator=gen) * 3 + 0.2)
+            if m.affine:
+                m.weight.data.copy_(torch.randn(m.num_features, generator=gen))
+                m.bias.data.copy_(torch.randn(m.num_features, generator=gen))
+
+
+@pytest.mark.parametrize("norm", ["batch", "batch-shift", "group", "none"])
+def test_eval_batch_norm_folding_gives_the_unfolded_outputs(norm):
+    # no_grad in eval mode folds each batch norm that follows a convolution into it; with gradients
+    # enabled the layers run unfolded, the reference
+    gen = torch.Generator().manual_seed(3)
+    hg = Hourglass(8, levels=2, expand=4, dims=3, norm=norm)
+    with torch.no_grad():
+        _randomise_batch_norms(hg, gen)
+    hg.eval()
+    x = torch.randn(1, 8, 4, 8, 8, generator=gen)
+    reference = hg(x).detach()
+    with torch.no_grad():
+        folded = hg(x)
+    torch.testing.assert_close(folded, reference, rtol=1e-5, atol=1e-5)
+
+
+def test_folded_weights_follow_parameter_and_statistic_changes():
+    gen = torch.Generator().manual_seed(4)
+    hg = Hourglass(8, levels=1, expand=4, dims=3).eval()
+    x = torch.randn(1, 8, 4, 8, 8, generator=gen)
+    with torch.no_grad():
+        before = hg(x)
+        hg.res2.norm.running_var.mul_(4.0)  # the folded norm (res1's conv feeds it)
+        hg.res1.conv.weight.mul_(0.5)
+        after = hg(x)
+    reference = hg(x).detach()  # unfolded
+    assert not torch.allclose(before, after, atol=1e-3)
+    torch.testing.assert_close(after, reference, rtol=1e-5, atol=1e-5)
+
+
+def test_folded_weights_under_bf16_autocast_match_the_unfolded_bf16_path():
+    gen = torch.Generator().manual_seed(5)
+    hg = Hourglass(16, levels=2, expand=8, dims=3)
+    with torch.no_grad():
+        _randomise_batch_norms(hg, gen)
+    hg.eval()
+    x = torch.randn(1, 16, 8, 16, 16, generator=gen).contiguous(memory_format=torch.channels_last_3d)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        reference = hg(x).detach().float()
+        with torch.no_grad():
+            folded = hg(x).float()
+    exact = hg(x.float()).detach()
+    # both within bf16 rounding of the fp32 result, and of each other
+    scale = exact.abs().max()
+    assert float((folded - exact).abs().max() / scale) < 0.03
+    assert float((folded - reference).abs().max() / scale) < 0.03
+
+
+def test_mean_over_pairs_is_the_mean_with_its_gradient_in_the_input_layout():
+    from deepv2cd.models.depth import _mean_over_pairs
+
+    gen = torch.Generator().manual_seed(6)
+    B, E = 2, 3
+    v = torch.randn(B * E, 4, 3, 5, 6, generator=gen, dtype=torch.float64)
+    v = v.contiguous(memory_format=torch.channels_last_3d).requires_grad_()
+    out = _mean_over_pairs(v, B, E)
+    torch.testing.assert_close(out, v.unflatten(0, (B, E)).mean(1))
+    assert torch.autograd.gradcheck(lambda x: _mean_over_pairs(x, B, E), (v,))
+    upstream = torch.randn(out.shape, generator=gen, dtype=torch.float64)
+    (grad,) = torch.autograd.grad(out, v, upstream)
+    torch.testing.assert_close(grad, upstream.repeat_interleave(E, dim=0) / E)
+    assert grad.is_contiguous(memory_format=torch.channels_last_3d)
+
+
+def test_grad_in_layout_keeps_values_and_returns_channels_last_gradients():
+    from deepv2cd.models.layers import grad_in_layout
+
+    gen = torch.Generator().manual_seed(7)
+    x = torch.randn(1, 4, 4, 6, 6, generator=gen).contiguous(memory_format=torch.channels_last_3d)
+    grads = {}
+    for name, guard in [("plain", lambda t: t), ("guarded", grad_in_layout)]:
+        leaf = x.clone().requires_grad_()
+        inner = leaf * 2.0  # not a leaf: its gradient is what the layer before it would receive
+        inner.register_hook(lambda g, name=name: grads.__setitem__(name, g))
+        guard(inner)[:, 0].square().sum().backward()  # a slice's backward: a default-layout gradient
+    assert not grads["plain"].is_contiguous(memory_format=torch.channels_last_3d)
+    assert grads["guarded"].is_contiguous(memory_format=torch.channels_last_3d)
+    torch.testing.assert_close(grads["guarded"], grads["plain"])
+    plain = torch.randn(1, 4, 4, 6, 6, generator=gen)
+    assert grad_in_layout(plain) is plain  # default layout (the fp32 path): untouched

@@ -174,22 +174,25 @@ def gauss_newton_step(
     check_shape("jj", jj, [E])
     check_intrinsics("intrinsics", intrinsics)
     check_shape("intrinsics", intrinsics, [B, 4])
+    # the graph is a few edges: checked in Python, one host copy instead of a reduction per test
+    edges = list(zip(ii.tolist(), jj.tolist()))
     if depth.dim() == 3:
         check_shape("depth", depth, [B, H, W])
-        if (ii != 0).any():
+        if any(i != 0 for i, _ in edges):
             raise ValueError("depth: a single keyframe depth [B, H, W] needs every edge to start at frame 0")
     else:
         check_shape("depth", depth, [B, N, H, W])
     if not 0 <= fixed < N:
         raise ValueError(f"fixed: expected a frame index in [0, {N}), got {fixed}")
-    if int(ii.max()) >= N or int(jj.max()) >= N or (ii == jj).any():
+    if any(not (0 <= i < N and 0 <= j < N) or i == j for i, j in edges):
         raise ValueError(f"ii, jj: edges must join two different frames of the {N} given")
 
     A, c, g_ij = _edge_normal_equations(poses, depth, targets, weights, intrinsics, ii, jj)
-    free = torch.tensor([k for k in range(N) if k != fixed], device=A.device)
-    F_ = len(free)
+    free_list = [k for k in range(N) if k != fixed]
+    free = torch.tensor(free_list, device=A.device)
+    F_ = len(free_list)
 
-    if bool((ii == fixed).all()) and torch.equal(jj, free):
+    if edges == [(fixed, k) for k in free_list]:
         # keyframe graph (every edge leaves the fixed pose, one edge per free pose): the system is
         # block diagonal, one 6 x 6 solve per edge, exactly the full solve's answer
         xi = _damped_solve(A, c, lambda_ep, lambda_lm, clip).to(poses.dtype)  # [B, E = F, 6]

@@ -26,7 +26,9 @@ def plane_sweep(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.T
         depths: ``[D]`` depth hypotheses.
 
     Returns:
-        ``[B, N-1, C, D, h, w]``, zero where the sample falls outside frame j or behind its camera.
+        ``[B, N-1, C, D, h, w]``, zero where the sample falls outside frame j or behind its camera,
+        in fp32 for bf16/fp16 features (the sampler runs in fp32; the caller adds the keyframe's
+        features and casts once, in the layout it needs, instead of casting here and again there).
     """
     B, N, C, h, w = features.shape
     D, E = depths.shape[0], N - 1
@@ -44,7 +46,7 @@ def plane_sweep(features: torch.Tensor, poses: torch.Tensor, intrinsics: torch.T
     coords = torch.where(in_front[..., None], coords, torch.full_like(coords, -1e4))
 
     # sample all D planes of pair (b, j) at once: a [D*h, w] grid on frame j's [h, w] features
-    warped = sample(features[:, 1:].reshape(B * E, C, h, w), coords.view(B * E, D * h, w, 2))
+    warped = sample(features[:, 1:].reshape(B * E, C, h, w).to(geo), coords.view(B * E, D * h, w, 2))
     return warped.view(B, E, C, D, h, w)
 
 
@@ -75,6 +77,6 @@ def pairwise_cost_volume(features: torch.Tensor, poses: torch.Tensor, intrinsics
     check_shape("intrinsics", intrinsics, [B, 4])
     check_shape("depths", depths, ["D"])
     D, E = depths.shape[0], N - 1
-    warped = plane_sweep(features, poses, intrinsics, depths)
+    warped = plane_sweep(features, poses, intrinsics, depths).to(features.dtype)
     key = features[:, :1, :, None].expand(B, E, L, D, h, w)
     return torch.cat([key, warped], dim=2)

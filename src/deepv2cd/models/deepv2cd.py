@@ -111,8 +111,9 @@ class DeepV2cD(nn.Module):
                 initial poses, translation part in the internal unit (DeepV2D's training delta).
             precision: ``"fp32"``, ``"bf16"`` (autocast; the geometry, the Gauss-Newton solve,
                 softmax, soft-argmax, entropy and sigma stay in fp32/fp64) or ``"auto"``.
-            intermediate: every depth head of every call (training); False runs only the last
-                head of each depth call (inference reads nothing else).
+            intermediate: every depth head of every call and the motion residuals (training); False
+                runs only the last head of each depth call, the uncertainty head and the entropy
+                only in the last iteration and no residuals (inference reads nothing else).
 
         Returns:
             :class:`ModelOutput` (internal unit): ``.motion[k]`` holds the 1 + 3 pose sets,
@@ -154,13 +155,17 @@ class DeepV2cD(nn.Module):
         out = ModelOutput(motion=[], depth=[], depth_scale=self.config.depth_scale)
         for it in range(iterations):
             m = self.motion(images, depth.detach(), intrinsics, poses, mode=mode,
-                            perturbation=pose_perturbation if it == 0 else None, features=motion_feats)
+                            perturbation=pose_perturbation if it == 0 else None, features=motion_feats,
+                            residuals=intermediate)
             poses = m.final_poses
             d_poses = poses if fixed_poses is None else fixed_poses
-            d = self.depth(images, d_poses, intrinsics, features=depth_feats, intermediate=intermediate)
+            last = it + 1 == iterations
+            # inference reads the uncertainty and the motion residuals of no iteration but the last
+            d = self.depth(images, d_poses, intrinsics, features=depth_feats, intermediate=intermediate,
+                           uncertainty=intermediate or last)
             out.motion.append(m)
             out.depth.append(d)
-            if it + 1 < iterations:  # the next motion call's depth (every frame's in global mode)
+            if not last:  # the next motion call's depth (every frame's in global mode)
                 depth = (self._all_frame_depths(images, d_poses, intrinsics, d, depth_feats) if global_mode
                          else d.depth)
         return out
@@ -172,7 +177,7 @@ class DeepV2cD(nn.Module):
         for i in range(1, N):
             order = [i] + [k for k in range(N) if k != i]
             depths.append(self.depth(images[:, order], poses[:, order], intrinsics, features=features[:, order],
-                                     intermediate=False).depth)
+                                     intermediate=False, uncertainty=False).depth)
         return torch.stack(depths, dim=1)
 
     def motion_only(

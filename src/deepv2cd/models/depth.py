@@ -23,7 +23,7 @@ from ..geometry._precision import geometry_dtype
 from .config import ModelConfig
 from .cost_volume import pairwise_cost_volume, plane_sweep
 from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
-from .layers import Conv3d, Hourglass, PreActConv, Stem
+from .layers import Conv3d, Hourglass, PreActConv, Stem, preact_pair
 from .outputs import DepthOutput
 from .precision import fast_layout_2d
 
@@ -35,17 +35,41 @@ def _volume_format(volume: torch.Tensor) -> tuple[torch.dtype, torch.memory_form
     return volume.dtype, torch.contiguous_format
 
 
-def _mean_over_pairs(v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:
-    """``[B * E, C, D, h, w]`` -> the mean over the E pairs ``[B, C, D, h, w]``, in v's layout.
+class _MeanOverPairs(torch.autograd.Function):
+    """``[B * E, C, D, h, w]`` -> the mean over the E pairs ``[B, C, D, h, w]``, in the input's layout.
 
-    A sum of slices: a reduction over the pair dimension of a channels-last volume is a strided
-    pass several times slower than E - 1 element-wise additions.
+    Forward: a sum of slices (a reduction over the pair dimension of a channels-last volume is a
+    strided pass several times slower than E - 1 element-wise additions). Backward: the gradient
+    broadcast to every pair, written once in the input's layout (the slices' own backward would
+    build E zero-filled default-layout volumes and sum them).
     """
-    v = v.unflatten(0, (batch, pairs))
-    total = v[:, 0].clone()
-    for e in range(1, pairs):
-        total += v[:, e]
-    return total / pairs
+
+    @staticmethod
+    def forward(ctx, v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:
+        ctx.pairs, ctx.shape, ctx.memory_format = pairs, v.shape, _memory_format(v)
+        grouped = v.unflatten(0, (batch, pairs))
+        total = grouped[:, 0].clone()
+        for e in range(1, pairs):
+            total += grouped[:, e]
+        return total / pairs
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        batch, pairs = grad.shape[0], ctx.pairs
+        out = torch.empty(ctx.shape, dtype=grad.dtype, device=grad.device, memory_format=ctx.memory_format)
+        out.unflatten(0, (batch, pairs)).copy_((grad / pairs).unsqueeze(1).expand(batch, pairs, *grad.shape[1:]))
+        return out, None, None
+
+
+def _memory_format(x: torch.Tensor) -> torch.memory_format:
+    if x.dim() == 5 and not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last_3d):
+        return torch.channels_last_3d
+    return torch.contiguous_format
+
+
+def _mean_over_pairs(v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:
+    """``[B * E, C, D, h, w]`` -> the mean over the E pairs ``[B, C, D, h, w]`` (:class:`_MeanOverPairs`)."""
+    return _MeanOverPairs.apply(v, batch, pairs)
 
 
 def _volume_layout(volume: torch.Tensor) -> torch.Tensor:
@@ -132,8 +156,8 @@ class DepthNetwork(nn.Module):
         key = F.conv2d(feats[:, 0], weight[:, :L], bias)  # [B, C, h, w]
         others = F.conv2d(feats[:, 1:].flatten(0, 1), weight[:, L:]).view(B, N - 1, -1, h, w)
         others = torch.cat([others[:, :1], others], dim=1)  # plane_sweep samples frames 1..N-1
-        warped = plane_sweep(others, poses, K4, self.depth_values)  # [B, N-1, C, D, h, w]
-        key = key[:, None, :, None].expand_as(warped)
+        warped = plane_sweep(others, poses, K4, self.depth_values)  # [B, N-1, C, D, h, w], fp32
+        key = key.to(warped.dtype)[:, None, :, None].expand_as(warped)
         dtype, layout = _volume_format(warped)
         needs_grad = torch.is_grad_enabled() and (warped.requires_grad or key.requires_grad)
         if layout is torch.channels_last_3d and not needs_grad:
@@ -155,7 +179,8 @@ class DepthNetwork(nn.Module):
         return feats.contiguous().view(B, N, *feats.shape[1:])
 
     def forward(self, images: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor,
-                features: torch.Tensor | None = None, intermediate: bool = True) -> DepthOutput:
+                features: torch.Tensor | None = None, intermediate: bool = True,
+                uncertainty: bool = True) -> DepthOutput:
         """Run the depth network.
 
         Args:
@@ -165,6 +190,9 @@ class DepthNetwork(nn.Module):
             features: ``[B, N, L, H/4, W/4]`` from :meth:`encode` (computed here when None).
             intermediate: run every depth head (training supervises them all); False runs only
                 the last one, which is all inference reads.
+            uncertainty: run the uncertainty head and the entropy; False leaves ``confidence``,
+                ``sigma`` and ``entropy`` None (coupled inference reads them from its last
+                iteration only).
 
         Returns:
             :class:`DepthOutput` (internal unit).
@@ -183,7 +211,7 @@ class DepthNetwork(nn.Module):
         K4 = scale_intrinsics(intrinsics.to(geometry_dtype(feats.dtype)), 0.25)  # fp32 geometry beside bf16 features
         if self.cfg.volume_mode == "avg":
             v = self._embedded_pairs(feats, poses, K4)  # [B (N-1), C, D, h, w]
-            r = self.pair_conv2(self.pair_conv1(v))
+            r = preact_pair(self.pair_conv1, self.pair_conv2, v)
             r += v
             v = _mean_over_pairs(r, B, N - 1)  # view pooling: any N, order-free
         else:
@@ -195,7 +223,7 @@ class DepthNetwork(nn.Module):
             # [F_key, Phi(F_1), ..., Phi(F_N-1)]: N L channels, frame-major (DeepV2D's backproject_cat)
             views = torch.cat([volume[:, 0, :L], volume[:, :, L:].flatten(1, 2)], dim=1)
             v = self.views_embed(_volume_layout(views))
-            v = v + self.pair_conv2(self.pair_conv1(v))
+            v = v + preact_pair(self.pair_conv1, self.pair_conv2, v)
 
         logits, depths = [], []
         last = len(self.hourglasses) - 1
@@ -208,8 +236,8 @@ class DepthNetwork(nn.Module):
             depths.append(soft_argmax(lg, self.depth_values))
 
         confidence = sigma = None
-        if self.uncertainty is not None:
+        if uncertainty and self.uncertainty is not None:
             confidence = self.uncertainty(v, (H, W))
             sigma = sigma_from_confidence(confidence, self.cfg.sigma_scale, self.cfg.sigma_eps)
         return DepthOutput(depths=depths, logits=logits, confidence=confidence, sigma=sigma,
-                           entropy=entropy(logits[-1]), depth_values=self.depth_values)
+                           entropy=entropy(logits[-1]) if uncertainty else None, depth_values=self.depth_values)

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .layers import Conv3d, norm_layer
+from .layers import Conv3d, grad_in_layout, norm_layer
 
 
 def depth_hypotheses(min_depth: float, max_depth: float, bins: int, dtype=torch.float32, device=None):
@@ -95,7 +95,8 @@ class DepthHead(nn.Module):
         x = self.norm(volume)
         x = F.relu(x, inplace=x is not volume)
         x = F.relu(self.conv2(F.relu(self.conv1(x), inplace=True)), inplace=True)
-        logits = self.logit(x)[:, 0].float()  # [B, D, h, w]; fp32 from here (softmax over D follows)
+        # [B, D, h, w]; fp32 from here (softmax over D follows)
+        logits = grad_in_layout(self.logit(x))[:, 0].float()
         return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
 
 
@@ -127,5 +128,5 @@ class UncertaintyHead(nn.Module):
             x = conv(x)
             if i < len(self.convs) - 1:
                 x = F.relu(x, inplace=True)
-        f = torch.sigmoid(x[:, 0].float().mean(1))  # collapse the D hypotheses: [B, h, w]; sigma in fp32
+        f = torch.sigmoid(grad_in_layout(x)[:, 0].float().mean(1))  # collapse the D hypotheses: [B, h, w]; sigma in fp32
         return F.interpolate(f[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]

@@ -97,18 +97,49 @@ class Conv3d(nn.Conv3d):
         True
     """
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def _conv_forward(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
         k = self.kernel_size[0]
         if (
             x.device.type == "cpu" and x.dim() == 5 and x.shape[0] == 1
-            and x.dtype == torch.float32 and not torch.is_autocast_enabled("cpu")
+            and x.dtype == torch.float32 and weight.dtype == torch.float32 and not torch.is_autocast_enabled("cpu")
             and x.shape[0] * x.shape[1] * x.shape[2] * x.shape[3] <= _ONEDNN_3D_MIN
             and self.kernel_size == (k, k, k) and k % 2 == 1 and self.stride == (1, 1, 1)
             and self.padding == (k // 2,) * 3 and self.dilation == (1, 1, 1) and self.groups == 1
             and self.padding_mode == "zeros"
         ):
-            return conv3d_as_2d(x, self.weight, self.bias)
-        return super().forward(x)
+            return conv3d_as_2d(x, weight, bias)
+        return super()._conv_forward(x, weight, bias)
+
+
+class _GradInLayout(torch.autograd.Function):
+    """Identity whose backward returns the gradient in the forward input's memory format."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, memory_format: torch.memory_format) -> torch.Tensor:
+        ctx.memory_format = memory_format
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return grad.contiguous(memory_format=ctx.memory_format), None
+
+
+def grad_in_layout(x: torch.Tensor) -> torch.Tensor:
+    """``x``, with the gradient that flows back into it converted to ``x``'s channels-last layout.
+
+    Slicing a channels-last volume (the depth head's ``[:, 0]``) has a default-layout backward
+    (a zero-filled volume with the slice copied in). Batch norm, ReLU, pooling and upsampling pass
+    that layout on backward, and where it meets the channels-last gradient of another branch (every
+    residual connection) the sum is a strided pass several times slower than in one layout, and
+    every convolution's backward reorders it. Converting it where it enters keeps the backward in
+    one layout. A no-op for default-layout tensors (the fp32 path) and without autograd.
+    """
+    if not (torch.is_grad_enabled() and x.requires_grad) or x.dim() not in (4, 5) or x.is_contiguous():
+        return x
+    fmt = torch.channels_last if x.dim() == 4 else torch.channels_last_3d
+    if not x.is_contiguous(memory_format=fmt):
+        return x
+    return _GradInLayout.apply(x, fmt)
 
 
 def _conv(dims: int, cin: int, cout: int, kernel: int, stride: int = 1) -> nn.Module:
@@ -144,6 +175,80 @@ class PreActConv(nn.Module):
         return self.conv(F.relu(y, inplace=y is not x))
 
 
+def batch_norm_affine(norm: nn.Module) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """``(s, t)`` with ``norm(y) == s y + t`` per channel for an eval-mode batch norm; None for other norms.
+
+    Example:
+        >>> bn = nn.BatchNorm2d(3).eval(); _ = bn.running_mean.fill_(1.0), bn.running_var.fill_(4.0)
+        >>> s, t = batch_norm_affine(bn); y = torch.randn(2, 3, 4, 4)
+        >>> torch.allclose(bn(y), s.view(1, 3, 1, 1) * y + t.view(1, 3, 1, 1), atol=1e-6)
+        True
+    """
+    bn, shift = (norm.norm, norm.bias) if isinstance(norm, ShiftBatchNorm) else (norm, None)
+    if not isinstance(bn, nn.modules.batchnorm._BatchNorm) or bn.training or bn.running_var is None:
+        return None
+    s = torch.rsqrt(bn.running_var + bn.eps)
+    if bn.affine:
+        s = s * bn.weight
+        t = bn.bias - s * bn.running_mean
+    else:
+        t = -s * bn.running_mean
+    if shift is not None:
+        t = t + shift
+    return s, t
+
+
+def _autocast_dtype(device: torch.device) -> torch.dtype | None:
+    return torch.get_autocast_dtype(device.type) if torch.is_autocast_enabled(device.type) else None
+
+
+def preact_pair(first: PreActConv, second: PreActConv, x: torch.Tensor) -> torch.Tensor:
+    """``second(first(x))``, where the output of ``first`` feeds nothing but ``second``.
+
+    In eval mode without gradients, ``second``'s batch norm is folded into ``first``'s
+    convolution, ``W' = s W``, ``b' = s b + t`` (:func:`batch_norm_affine`): one pass less over a
+    memory-bound map. The folded weights are computed once, in the autocast dtype the convolution
+    runs in, and reused until a parameter or running statistic changes (their version counters).
+
+    Example:
+        >>> a, b = PreActConv(4, 4, dims=3), PreActConv(4, 4, dims=3)
+        >>> _ = a.eval(), b.eval(); x = torch.randn(1, 4, 4, 6, 6)
+        >>> with torch.no_grad():
+        ...     torch.allclose(preact_pair(a, b, x), b(a(x)), atol=1e-5)
+        True
+    """
+    if first.training or second.training or torch.is_grad_enabled():
+        return second(first(x))
+    folded = _folded_weights(first.conv, second.norm, x.device)
+    if folded is None:
+        return second(first(x))
+    y = first.norm(x)
+    y = first.conv._conv_forward(F.relu(y, inplace=y is not x), *folded)
+    return second.conv(F.relu(y, inplace=True))
+
+
+def _folded_weights(conv: nn.Module, norm: nn.Module, device: torch.device):
+    affine = batch_norm_affine(norm)
+    if affine is None:
+        return None
+    bn = norm.norm if isinstance(norm, ShiftBatchNorm) else norm
+    sources = [conv.weight, conv.bias, bn.running_mean, bn.running_var, bn.weight, bn.bias,
+               getattr(norm, "bias", None) if isinstance(norm, ShiftBatchNorm) else None]
+    dtype = _autocast_dtype(device)
+    key = (dtype, tuple(None if t is None else (t.data_ptr(), t._version) for t in sources))
+    cache = conv.__dict__.get("_folded")
+    if cache is not None and cache[0] == key:
+        return cache[1]
+    s, t = affine
+    shape = (-1,) + (1,) * (conv.weight.dim() - 1)
+    weight = conv.weight * s.view(shape)
+    bias = t if conv.bias is None else conv.bias * s + t
+    if dtype is not None:  # cast once here, not by autocast at every call
+        weight, bias = weight.to(dtype), bias.to(dtype)
+    conv.__dict__["_folded"] = (key, (weight, bias))
+    return weight, bias
+
+
 class ResBlock2d(nn.Module):
     """Residual pair of pre-activation 3x3 convs; stride 2 moves the second conv and adds a 1x1
     strided projection on the skip path.
@@ -168,7 +273,7 @@ class ResBlock2d(nn.Module):
         self.skip = nn.Conv2d(cin, cout, 1, stride=2) if stride == 2 else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.conv2(self.conv1(x))
+        y = preact_pair(self.conv1, self.conv2, x)
         y += self.skip(x)  # in place on the fresh conv output: no extra volume
         return y
 
@@ -181,6 +286,8 @@ def upsample_like(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     """
     with torch.autocast(x.device.type, enabled=False):  # exact in any dtype: no fp32 round trip
         up = F.interpolate(x, scale_factor=2, mode="nearest")
+    if up.shape[2:] == ref.shape[2:]:
+        return up  # no crop: a slice would make the in-place sum that follows a copy in backward
     slices = [slice(None), slice(None)] + [slice(0, n) for n in ref.shape[2:]]
     return up[tuple(slices)]
 
@@ -225,7 +332,7 @@ class Hourglass(nn.Module):
         self.up = PreActConv(inner, dim, dims, norm, momentum=momentum)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        r = self.res2(self.res1(x))
+        r = preact_pair(self.res1, self.res2, x)
         r += x  # x + conv(conv(x)), in place on the fresh conv output
         x = r
         pool = F.max_pool2d if self.dims == 2 else F.max_pool3d
@@ -246,7 +353,7 @@ class _Residual(nn.Module):
         self.a, self.b = a, b
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.b(self.a(x))
+        y = preact_pair(self.a, self.b, x)
         y += x
         return y
 

@@ -113,6 +113,7 @@ class MotionNetwork(nn.Module):
         perturbation: torch.Tensor | None = None,
         flow_override: FlowOverride | None = None,
         features: torch.Tensor | None = None,
+        residuals: bool = True,
     ) -> MotionOutput:
         """Estimate the poses.
 
@@ -128,6 +129,8 @@ class MotionNetwork(nn.Module):
                 ``g <- exp(delta) g`` (training augmentation; the keyframe entry is ignored).
             flow_override: replaces the residual-flow network (see ``FlowOverride``).
             features: ``[B, N, C, H/4, W/4]`` from :meth:`encode` (computed here when None).
+            residuals: reproject by the updated poses for ``MotionOutput.residuals`` (the residual
+                loss); False leaves them empty (inference).
 
         Returns:
             :class:`MotionOutput`.
@@ -201,15 +204,16 @@ class MotionNetwork(nn.Module):
             poses = pose_update(g, Z, t_gn, w_gn, K4, mode=mode, steps=self.cfg.gn_steps,
                                 lambda_ep=self.cfg.lambda_ep, lambda_lm=self.cfg.lambda_lm)
 
-            T_new = relative_pose(poses[:, ii], poses[:, jj]).reshape(B * E, 4, 4)
-            coords_new, valid_new = reproject(Z_edges.reshape(B * E, h, w), T_new, K_edges, return_valid=True)
-            both = (valid & valid_new.view(B, E, h, w))[..., None].to(target.dtype)
             out.poses.append(poses)
             out.flows.append(flow)
             out.weight_logits.append(logits)
             out.weights.append(weight)
             out.coords.append(coords)
             out.targets.append(target)
-            out.residuals.append(both * (coords_new.view(B, E, h, w, 2) - target))
             out.valid.append(valid)
+            if residuals:
+                T_new = relative_pose(poses[:, ii], poses[:, jj]).reshape(B * E, 4, 4)
+                coords_new, valid_new = reproject(Z_edges.reshape(B * E, h, w), T_new, K_edges, return_valid=True)
+                both = (valid & valid_new.view(B, E, h, w))[..., None].to(target.dtype)
+                out.residuals.append(both * (coords_new.view(B, E, h, w, 2) - target))
         return out

@@ -21,9 +21,11 @@ class DepthOutput:
         depths: one ``[B, H, W]`` soft-argmax depth per 3D hourglass head (2 in the paper), the
             last one is the prediction. Internal unit.
         logits: ``[B, D, H, W]`` per head; the probability volume is ``softmax(logits, dim=1)``.
-        confidence: ``[B, H, W]`` f in [0, 1] (None without the uncertainty head).
-        sigma: ``[B, H, W]`` ``s (1 - f) + eps`` in the internal unit (None without the head).
-        entropy: ``[B, H, W]`` Shannon entropy (nats) of the last probability volume.
+        confidence: ``[B, H, W]`` f in [0, 1] (None without the uncertainty head, and in the
+            iterations of ``predict`` before the last, which nothing reads).
+        sigma: ``[B, H, W]`` ``s (1 - f) + eps`` in the internal unit (None as ``confidence``).
+        entropy: ``[B, H, W]`` Shannon entropy (nats) of the last probability volume (None in
+            the iterations of ``predict`` before the last).
         depth_values: ``[D]`` hypotheses, internal unit.
     """
 
@@ -31,7 +33,7 @@ class DepthOutput:
     logits: list[torch.Tensor]
     confidence: torch.Tensor | None
     sigma: torch.Tensor | None
-    entropy: torch.Tensor
+    entropy: torch.Tensor | None
     depth_values: torch.Tensor
 
     @property
@@ -59,7 +61,8 @@ class MotionOutput:
         weights: per update, ``W = valid * sigmoid(logits)`` ``[B, E, h, w, 2]`` fed to Gauss-Newton.
         coords: per update, the reprojection ``Psi`` of every keyframe pixel by the input poses.
         targets: per update, ``coords + R``, the targets of Gauss-Newton.
-        residuals: per update, ``valid * (Psi(updated poses) - target)`` ``[B, E, h, w, 2]``.
+        residuals: per update, ``valid * (Psi(updated poses) - target)`` ``[B, E, h, w, 2]`` (empty in
+            ``predict``, which reads none).
         valid: per update, ``[B, E, h, w]`` bool: in front of camera j and inside frame j.
         depth: the depth used at 1/4 resolution, ``[B, h, w]`` (keyframe) or ``[B, N, h, w]``
             (global mode), internal unit.

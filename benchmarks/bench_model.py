@@ -15,6 +15,9 @@ weights and images), in one process:
   output, backward, RMSProp) at batch 2 in fp32 and bf16, and the forward of a Manydepth-style
   two-frame network at the same size (``benchmarks/manydepth_like.py``: ResNet-18 matching
   encoder with 96 bins, ResNet-18 pose network, Monodepth2 decoder; random weights, fp32 and bf16);
+  the two ratios the fast path is judged by (fp32 / bf16 training step; ``predict`` at the default
+  precision / Manydepth at its faster one) are also measured side by side, pair after pair
+  (:func:`paired_ratio`), which a shared machine's drifting speed cannot bias;
 - the FLOPs of one depth-network pass (convolutions and matrix products).
 
 It prints a table and writes ``benchmarks/results/bench_model.json``.
@@ -87,6 +90,29 @@ def measure(fn, repeats: int, warmup: int = 1) -> dict:
     # CPU seconds (all threads) are steadier than wall time on a shared machine
     return {"median_s": statistics.median(times), "min_s": min(times), "median_cpu_s": statistics.median(cpu),
             "repeats": repeats, "peak_rss_mb": round(_peak_mb(), 1), "peak_is_since_reset": exact}
+
+
+def paired_ratio(fn_a, fn_b, repeats: int, warmup: int = 1) -> dict:
+    """``time(a) / time(b)`` over ``repeats`` back-to-back pairs, alternating a and b.
+
+    On a shared machine the speed drifts by tens of percent over seconds; two series measured one
+    after the other carry that drift into their ratio, pairs measured side by side do not.
+    """
+    for _ in range(warmup):
+        fn_a(), fn_b()
+    ratios, ta, tb = [], [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn_a()
+        mid = time.perf_counter()
+        fn_b()
+        end = time.perf_counter()
+        ta.append(mid - start)
+        tb.append(end - mid)
+        ratios.append((mid - start) / (end - mid))
+    return {"median_ratio": round(statistics.median(ratios), 3), "min_ratio": round(min(ratios), 3),
+            "max_ratio": round(max(ratios), 3), "median_a_s": statistics.median(ta),
+            "median_b_s": statistics.median(tb), "pairs": repeats}
 
 
 # --- cases ----------------------------------------------------------------------------------------
@@ -188,10 +214,14 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
     if train_steps:
         model.train()
         opt = torch.optim.RMSprop(model.parameters(), lr=1e-4, foreach=True)
+        steps = {precision: _train_step(model, opt, cfg, 2, device, sync, precision) for precision in ("fp32", "bf16")}
         for precision in ("fp32", "bf16"):
             key = f"train_step_batch2_{precision}"
-            result[key] = measure(_train_step(model, opt, cfg, 2, device, sync, precision), repeats, warmup=2)
+            result[key] = measure(steps[precision], repeats, warmup=2)
             print(f"  training step, batch 2, {precision}  {result[key]['median_s']:8.3f} s", flush=True)
+        paired = result["train_step_fp32_over_bf16_paired"] = paired_ratio(steps["fp32"], steps["bf16"], 2 * repeats)
+        print(f"  training step fp32 / bf16, side by side: {paired['median_ratio']:.2f} "
+              f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
         model.eval()
         result["manydepth_like"] = manydepth_like(cfg, device, repeats)
         md = result["manydepth_like"]
@@ -200,6 +230,15 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
             md[precision]["deepv2cd_predict_ratio"] = round(ratio, 2)
             print(f"  Manydepth-style 2-frame forward, {precision}  {md[precision]['median_s']:8.3f} s "
                   f"(DeepV2cD predict / it: {ratio:.2f})", flush=True)
+        # the default precision against Manydepth's faster one, side by side
+        best = min(("fp32", "bf16"), key=lambda p: md[p]["median_s"])
+        paired = md["deepv2cd_auto_over_best_paired"] = paired_ratio(
+            lambda: (model.predict(images, K, iterations=5, precision="auto"), sync()), md["runner"][best],
+            2 * repeats)
+        paired["manydepth_precision"] = best
+        print(f"  DeepV2cD predict (auto) / Manydepth-style ({best}), side by side: {paired['median_ratio']:.2f} "
+              f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
+        del md["runner"]
     return result
 
 
@@ -219,7 +258,7 @@ def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
     prev = torch.rand(1, 3, cfg.height, cfg.width, device=device)
     K = torch.tensor([[0.58 * cfg.width, 1.92 * cfg.height, (cfg.width - 1) / 2, (cfg.height - 1) / 2]],
                      device=device)
-    out = {"parameters": sum(p.numel() for p in net.parameters())}
+    out = {"parameters": sum(p.numel() for p in net.parameters()), "runner": {}}
     for precision in ("fp32", "bf16"):
         def run(precision=precision):
             with torch.inference_mode(), torch.autocast(device.type, dtype=torch.bfloat16,
@@ -229,6 +268,7 @@ def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
                 torch.cuda.synchronize()
 
         out[precision] = measure(run, max(repeats, 5))
+        out["runner"][precision] = run
     return out
 
 

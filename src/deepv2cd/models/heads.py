@@ -128,5 +128,6 @@ class UncertaintyHead(nn.Module):
             x = conv(x)
             if i < len(self.convs) - 1:
                 x = F.relu(x, inplace=True)
-        f = torch.sigmoid(grad_in_layout(x)[:, 0].float().mean(1))  # collapse the D hypotheses: [B, h, w]; sigma in fp32
+        # collapse the D hypotheses: [B, h, w]; sigma in fp32
+        f = torch.sigmoid(grad_in_layout(x)[:, 0].float().mean(1))
         return F.interpolate(f[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]

@@ -223,8 +223,8 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
         print(f"  training step fp32 / bf16, side by side: {paired['median_ratio']:.2f} "
               f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
         model.eval()
-        result["manydepth_like"] = manydepth_like(cfg, device, repeats)
-        md = result["manydepth_like"]
+        md, manydepth_runs = manydepth_like(cfg, device, repeats)
+        result["manydepth_like"] = md
         for precision in ("fp32", "bf16"):
             ratio = result[f"predict_5_iterations_{precision}"]["median_s"] / md[precision]["median_s"]
             md[precision]["deepv2cd_predict_ratio"] = round(ratio, 2)
@@ -233,17 +233,20 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
         # the default precision against Manydepth's faster one, side by side
         best = min(("fp32", "bf16"), key=lambda p: md[p]["median_s"])
         paired = md["deepv2cd_auto_over_best_paired"] = paired_ratio(
-            lambda: (model.predict(images, K, iterations=5, precision="auto"), sync()), md["runner"][best],
+            lambda: (model.predict(images, K, iterations=5, precision="auto"), sync()), manydepth_runs[best],
             2 * repeats)
         paired["manydepth_precision"] = best
         print(f"  DeepV2cD predict (auto) / Manydepth-style ({best}), side by side: {paired['median_ratio']:.2f} "
               f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
-        del md["runner"]
     return result
 
 
-def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
-    """The forward of benchmarks/manydepth_like.py at the preset's size, fp32 and bf16 autocast."""
+def manydepth_like(cfg, device: torch.device, repeats: int) -> tuple[dict, dict]:
+    """The forward of benchmarks/manydepth_like.py at the preset's size, fp32 and bf16 autocast.
+
+    Returns:
+        The measurements, and the forward of each precision (for side-by-side comparisons).
+    """
     import importlib.util
 
     path = Path(__file__).resolve().parent / "manydepth_like.py"  # a sibling script, not a package
@@ -258,7 +261,7 @@ def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
     prev = torch.rand(1, 3, cfg.height, cfg.width, device=device)
     K = torch.tensor([[0.58 * cfg.width, 1.92 * cfg.height, (cfg.width - 1) / 2, (cfg.height - 1) / 2]],
                      device=device)
-    out = {"parameters": sum(p.numel() for p in net.parameters()), "runner": {}}
+    out, runs = {"parameters": sum(p.numel() for p in net.parameters())}, {}
     for precision in ("fp32", "bf16"):
         def run(precision=precision):
             with torch.inference_mode(), torch.autocast(device.type, dtype=torch.bfloat16,
@@ -268,8 +271,8 @@ def manydepth_like(cfg, device: torch.device, repeats: int) -> dict:
                 torch.cuda.synchronize()
 
         out[precision] = measure(run, max(repeats, 5))
-        out["runner"][precision] = run
-    return out
+        runs[precision] = run
+    return out, runs
 
 
 def _in_subprocess(name: str, args: argparse.Namespace) -> dict:

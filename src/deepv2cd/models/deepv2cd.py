@@ -160,7 +160,7 @@ class DeepV2cD(nn.Module):
             poses = m.final_poses
             d_poses = poses if fixed_poses is None else fixed_poses
             last = it + 1 == iterations
-            # inference reads the uncertainty and the motion residuals of no iteration but the last
+            # inference reads the uncertainty of the last iteration only (and no motion residuals)
             d = self.depth(images, d_poses, intrinsics, features=depth_feats, intermediate=intermediate,
                            uncertainty=intermediate or last)
             out.motion.append(m)

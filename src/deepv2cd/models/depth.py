@@ -23,7 +23,7 @@ from ..geometry._precision import geometry_dtype
 from .config import ModelConfig
 from .cost_volume import pairwise_cost_volume, plane_sweep
 from .heads import DepthHead, UncertaintyHead, depth_hypotheses, entropy, sigma_from_confidence, soft_argmax
-from .layers import Conv3d, Hourglass, PreActConv, Stem, preact_pair
+from .layers import Conv3d, Hourglass, PreActConv, Stem, channels_last_format, preact_pair
 from .outputs import DepthOutput
 from .precision import fast_layout_2d
 
@@ -46,7 +46,8 @@ class _MeanOverPairs(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:
-        ctx.pairs, ctx.shape, ctx.memory_format = pairs, v.shape, _memory_format(v)
+        ctx.pairs, ctx.shape = pairs, v.shape
+        ctx.memory_format = channels_last_format(v) or torch.contiguous_format
         grouped = v.unflatten(0, (batch, pairs))
         total = grouped[:, 0].clone()
         for e in range(1, pairs):
@@ -59,12 +60,6 @@ class _MeanOverPairs(torch.autograd.Function):
         out = torch.empty(ctx.shape, dtype=grad.dtype, device=grad.device, memory_format=ctx.memory_format)
         out.unflatten(0, (batch, pairs)).copy_((grad / pairs).unsqueeze(1).expand(batch, pairs, *grad.shape[1:]))
         return out, None, None
-
-
-def _memory_format(x: torch.Tensor) -> torch.memory_format:
-    if x.dim() == 5 and not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last_3d):
-        return torch.channels_last_3d
-    return torch.contiguous_format
 
 
 def _mean_over_pairs(v: torch.Tensor, batch: int, pairs: int) -> torch.Tensor:

@@ -134,12 +134,19 @@ def grad_in_layout(x: torch.Tensor) -> torch.Tensor:
     every convolution's backward reorders it. Converting it where it enters keeps the backward in
     one layout. A no-op for default-layout tensors (the fp32 path) and without autograd.
     """
-    if not (torch.is_grad_enabled() and x.requires_grad) or x.dim() not in (4, 5) or x.is_contiguous():
-        return x
-    fmt = torch.channels_last if x.dim() == 4 else torch.channels_last_3d
-    if not x.is_contiguous(memory_format=fmt):
+    fmt = channels_last_format(x)
+    if fmt is None or not (torch.is_grad_enabled() and x.requires_grad):
         return x
     return _GradInLayout.apply(x, fmt)
+
+
+def channels_last_format(x: torch.Tensor) -> torch.memory_format | None:
+    """``channels_last`` / ``channels_last_3d`` when ``x`` (4D / 5D) is laid out so, and not also
+    contiguous in the default layout (single-channel or single-pixel maps are both); else None."""
+    if x.dim() not in (4, 5) or x.is_contiguous():
+        return None
+    fmt = torch.channels_last if x.dim() == 4 else torch.channels_last_3d
+    return fmt if x.is_contiguous(memory_format=fmt) else None
 
 
 def _conv(dims: int, cin: int, cout: int, kernel: int, stride: int = 1) -> nn.Module:
@@ -228,17 +235,16 @@ def preact_pair(first: PreActConv, second: PreActConv, x: torch.Tensor) -> torch
 
 
 def _folded_weights(conv: nn.Module, norm: nn.Module, device: torch.device):
-    affine = batch_norm_affine(norm)
-    if affine is None:
-        return None
-    bn = norm.norm if isinstance(norm, ShiftBatchNorm) else norm
-    sources = [conv.weight, conv.bias, bn.running_mean, bn.running_var, bn.weight, bn.bias,
-               getattr(norm, "bias", None) if isinstance(norm, ShiftBatchNorm) else None]
     dtype = _autocast_dtype(device)
-    key = (dtype, tuple(None if t is None else (t.data_ptr(), t._version) for t in sources))
+    # every tensor the folded weights are made of, by storage and version: any change remakes them
+    sources = [*conv.parameters(), *norm.parameters(), *norm.buffers()]
+    key = (dtype, tuple((t.data_ptr(), t._version) for t in sources))
     cache = conv.__dict__.get("_folded")
     if cache is not None and cache[0] == key:
         return cache[1]
+    affine = batch_norm_affine(norm)
+    if affine is None:
+        return None
     s, t = affine
     shape = (-1,) + (1,) * (conv.weight.dim() - 1)
     weight = conv.weight * s.view(shape)

@@ -20,6 +20,11 @@ weights and images), in one process:
   (:func:`paired_ratio`), which a shared machine's drifting speed cannot bias;
 - the FLOPs of one depth-network pass (convolutions and matrix products).
 
+bf16 is measured only where the device runs it natively (AMX or AVX512-BF16 CPUs, CUDA >= sm80):
+elsewhere torch emulates it about 30x slower than fp32 and the bf16 rows would take most of an
+hour for numbers nobody would use; ``--precisions fp32 bf16`` measures them anyway. Without bf16
+the fractions are of the fp32 conv3d rate, and the JSON says which (``conv3d_reference``).
+
 It prints a table and writes ``benchmarks/results/bench_model.json``.
 
     OMP_NUM_THREADS=2 python benchmarks/bench_model.py                 # both presets (minutes)
@@ -155,7 +160,7 @@ def _train_step(model, opt, cfg, batch: int, device, sync, precision: str = "fp3
 FIXED_GFLOP = {"paper": 4318.0, "cpu": 54.5}
 
 
-def conv3d_rates(device: torch.device, repeats: int = 3) -> dict:
+def conv3d_rates(device: torch.device, repeats: int = 3, precisions: tuple[str, ...] = ("fp32", "bf16")) -> dict:
     """GFLOP/s of four Conv3d(32, 32, 3) on [1, 32, 32, 48, 272]: fp32 default layout, bf16 channels-last."""
     torch.manual_seed(0)
     x = torch.randn(1, 32, 32, 48, 272, device=device)
@@ -163,6 +168,8 @@ def conv3d_rates(device: torch.device, repeats: int = 3) -> dict:
     out = {}
     for name, dtype, fmt in (("fp32", torch.float32, torch.contiguous_format),
                              ("bf16_channels_last", torch.bfloat16, torch.channels_last_3d)):
+        if name.split("_")[0] not in precisions:
+            continue
         convs = [torch.nn.Conv3d(32, 32, 3, padding=1).to(device, dtype).to(memory_format=fmt) for _ in range(4)]
         xx = x.to(dtype).contiguous(memory_format=fmt)
 
@@ -179,7 +186,17 @@ def conv3d_rates(device: torch.device, repeats: int = 3) -> dict:
     return out
 
 
-def bench_preset(name: str, repeats: int, device: torch.device, train_steps: bool) -> dict:
+def bench_precisions(device: torch.device, requested: list[str] | None) -> tuple[str, ...]:
+    """The precisions to measure: those asked for, else fp32 and bf16 where bf16 is native, fp32 elsewhere."""
+    from deepv2cd.models.precision import has_fast_bf16
+
+    if requested:
+        return tuple(dict.fromkeys(requested))
+    return ("fp32", "bf16") if has_fast_bf16(device) else ("fp32",)
+
+
+def bench_preset(name: str, repeats: int, device: torch.device, train_steps: bool,
+                 precisions: tuple[str, ...] = ("fp32", "bf16")) -> dict:
     from deepv2cd.models import DeepV2cD, ModelConfig
 
     torch.manual_seed(0)
@@ -190,23 +207,25 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
 
     result = {"config": {"height": cfg.height, "width": cfg.width, "frames": cfg.frames,
                          "depth_bins": cfg.depth_bins}, "parameters": model.num_parameters(),
-              "fixed_gflop": FIXED_GFLOP[name]}
+              "fixed_gflop": FIXED_GFLOP[name], "precisions": list(precisions)}
     print(f"[{name}] {cfg.height} x {cfg.width}, N = {cfg.frames}, "
           f"{model.num_parameters()['total'] / 1e6:.2f} M parameters", flush=True)
-    result["conv3d_rate"] = rates = conv3d_rates(device)
-    print(f"  conv3d rate             fp32 {rates['fp32']['gflops']:7.0f}  bf16 channels-last "
-          f"{rates['bf16_channels_last']['gflops']:7.0f} GFLOP/s", flush=True)
+    result["conv3d_rate"] = rates = conv3d_rates(device, precisions=precisions)
+    reference = "bf16_channels_last" if "bf16_channels_last" in rates else "fp32"
+    result["conv3d_reference"] = reference
+    print("  conv3d rate            " + "".join(f" {k} {v['gflops']:7.0f}" for k, v in rates.items()) + " GFLOP/s"
+          + ("" if "bf16" in precisions else " (bf16 not native here: not measured)"), flush=True)
     # a paper-size predict takes seconds: fewer runs
     slow = cfg.height * cfg.width > 100_000
     runs = max(2, repeats // 2) if slow else repeats
-    for precision in ("fp32", "bf16"):
+    for precision in precisions:
         m = measure(lambda precision=precision: (model.predict(images, K, iterations=5, precision=precision),
                                                  sync()), runs)
         m["effective_gflops"] = round(FIXED_GFLOP[name] / m["median_s"], 1)
-        m["fraction_of_bf16_conv3d_rate"] = round(m["effective_gflops"] / rates["bf16_channels_last"]["gflops"], 3)
+        m["fraction_of_conv3d_rate"] = round(m["effective_gflops"] / rates[reference]["gflops"], 3)
         result[f"predict_5_iterations_{precision}"] = m
         print(f"  predict, 5 iterations, {precision}  {m['median_s']:8.3f} s  {m['effective_gflops']:7.0f} GFLOP/s "
-              f"({100 * m['fraction_of_bf16_conv3d_rate']:.0f} % of the bf16 conv3d rate), peak "
+              f"({100 * m['fraction_of_conv3d_rate']:.0f} % of the {reference} conv3d rate), peak "
               f"{m['peak_rss_mb']:.0f} MB", flush=True)
     result["depth_forward_flops"] = depth_flops(model, images, poses, K)
     print(f"  depth network FLOPs     {result['depth_forward_flops'] / 1e9:8.1f} G", flush=True)
@@ -214,24 +233,26 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
     if train_steps:
         model.train()
         opt = torch.optim.RMSprop(model.parameters(), lr=1e-4, foreach=True)
-        steps = {precision: _train_step(model, opt, cfg, 2, device, sync, precision) for precision in ("fp32", "bf16")}
-        for precision in ("fp32", "bf16"):
+        steps = {precision: _train_step(model, opt, cfg, 2, device, sync, precision) for precision in precisions}
+        for precision in precisions:
             key = f"train_step_batch2_{precision}"
             result[key] = measure(steps[precision], repeats, warmup=2)
             print(f"  training step, batch 2, {precision}  {result[key]['median_s']:8.3f} s", flush=True)
-        paired = result["train_step_fp32_over_bf16_paired"] = paired_ratio(steps["fp32"], steps["bf16"], 2 * repeats)
-        print(f"  training step fp32 / bf16, side by side: {paired['median_ratio']:.2f} "
-              f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
+        if "bf16" in steps and "fp32" in steps:
+            paired = result["train_step_fp32_over_bf16_paired"] = paired_ratio(steps["fp32"], steps["bf16"],
+                                                                               2 * repeats)
+            print(f"  training step fp32 / bf16, side by side: {paired['median_ratio']:.2f} "
+                  f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)
         model.eval()
-        md, manydepth_runs = manydepth_like(cfg, device, repeats)
+        md, manydepth_runs = manydepth_like(cfg, device, repeats, precisions)
         result["manydepth_like"] = md
-        for precision in ("fp32", "bf16"):
+        for precision in precisions:
             ratio = result[f"predict_5_iterations_{precision}"]["median_s"] / md[precision]["median_s"]
             md[precision]["deepv2cd_predict_ratio"] = round(ratio, 2)
             print(f"  Manydepth-style 2-frame forward, {precision}  {md[precision]['median_s']:8.3f} s "
                   f"(DeepV2cD predict / it: {ratio:.2f})", flush=True)
         # the default precision against Manydepth's faster one, side by side
-        best = min(("fp32", "bf16"), key=lambda p: md[p]["median_s"])
+        best = min(precisions, key=lambda p: md[p]["median_s"])
         paired = md["deepv2cd_auto_over_best_paired"] = paired_ratio(
             lambda: (model.predict(images, K, iterations=5, precision="auto"), sync()), manydepth_runs[best],
             2 * repeats)
@@ -241,7 +262,8 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
     return result
 
 
-def manydepth_like(cfg, device: torch.device, repeats: int) -> tuple[dict, dict]:
+def manydepth_like(cfg, device: torch.device, repeats: int,
+                   precisions: tuple[str, ...] = ("fp32", "bf16")) -> tuple[dict, dict]:
     """The forward of benchmarks/manydepth_like.py at the preset's size, fp32 and bf16 autocast.
 
     Returns:
@@ -262,7 +284,7 @@ def manydepth_like(cfg, device: torch.device, repeats: int) -> tuple[dict, dict]
     K = torch.tensor([[0.58 * cfg.width, 1.92 * cfg.height, (cfg.width - 1) / 2, (cfg.height - 1) / 2]],
                      device=device)
     out, runs = {"parameters": sum(p.numel() for p in net.parameters())}, {}
-    for precision in ("fp32", "bf16"):
+    for precision in precisions:
         def run(precision=precision):
             with torch.inference_mode(), torch.autocast(device.type, dtype=torch.bfloat16,
                                                         enabled=precision == "bf16"):
@@ -279,7 +301,8 @@ def _in_subprocess(name: str, args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "one.json"
         cmd = [sys.executable, __file__, "--presets", name, "--repeats", str(args.repeats), "--device", args.device,
-               "--out", str(out)] + (["--threads", str(args.threads)] if args.threads else [])
+               "--out", str(out)] + (["--threads", str(args.threads)] if args.threads else []) \
+            + (["--precisions", *args.precisions] if args.precisions else [])
         subprocess.run(cmd, check=True)
         return json.loads(out.read_text())["presets"][name]
 
@@ -290,6 +313,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (median reported)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: OMP_NUM_THREADS)")
+    p.add_argument("--precisions", nargs="+", choices=["fp32", "bf16"], default=None,
+                   help="precisions to measure (default: fp32, and bf16 where the device runs it natively)")
     p.add_argument("--out", default=str(DEFAULT_OUT))
     args = p.parse_args(argv)
     if args.repeats < 1:
@@ -298,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
+    precisions = bench_precisions(device, args.precisions)
 
     report = {
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
@@ -310,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     for name in args.presets:
         if len(args.presets) == 1:
-            report["presets"][name] = bench_preset(name, args.repeats, device, train_steps=name == "cpu")
+            report["presets"][name] = bench_preset(name, args.repeats, device, train_steps=name == "cpu",
+                                                   precisions=precisions)
         else:  # a fresh process per preset, so that each peak memory is that preset's own
             report["presets"][name] = _in_subprocess(name, args)
 
@@ -320,10 +347,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"{'preset':<7} {'precision':<9} {'predict(5) s':>12} {'GFLOP/s':>8} {'of conv3d':>9} {'peak MB':>8}")
     for name, r in report["presets"].items():
-        for precision in ("fp32", "bf16"):
+        for precision in r["precisions"]:
             m = r[f"predict_5_iterations_{precision}"]
             print(f"{name:<7} {precision:<9} {m['median_s']:>12.3f} {m['effective_gflops']:>8.0f} "
-                  f"{100 * m['fraction_of_bf16_conv3d_rate']:>8.0f}% {m['peak_rss_mb']:>8.0f}")
+                  f"{100 * m['fraction_of_conv3d_rate']:>8.0f}% {m['peak_rss_mb']:>8.0f}")
     out = Path(args.out)
     atomic_write_text(out, json.dumps(report, indent=1) + "\n")
     print(f"wrote {out}")

@@ -1,5 +1,7 @@
 """bf16 against fp32, the exact rewrites of the fast path, and the precision switch."""
 
+import warnings
+
 import pytest
 import torch
 
@@ -38,6 +40,26 @@ def test_resolve_precision():
         resolve_precision("fp16")
 
 
+def test_bf16_without_the_matrix_units_warns_once(monkeypatch):
+    import warnings
+
+    from deepv2cd.models import precision
+
+    monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"avx2", "fma"}))
+    precision._warn_slow_bf16.cache_clear()
+    with pytest.warns(RuntimeWarning, match="precision bf16: cpu has no fast bf16 .* use precision auto or fp32"):
+        assert resolve_precision("bf16") == "bf16"  # allowed: the same results, only slower
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        resolve_precision("bf16")  # once per process
+        assert resolve_precision("auto") == "fp32"
+        monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"avx512_bf16", "amx_bf16"}))
+        precision._warn_slow_bf16.cache_clear()
+        if torch.backends.mkldnn.is_available():
+            assert resolve_precision("bf16") == "bf16" and resolve_precision("auto") == "bf16"
+    precision._warn_slow_bf16.cache_clear()
+
+
 def test_bf16_predictions_match_fp32():
     """The shipped model on SynthDrive validation clips: bf16 and fp32 agree far inside its error."""
     from pathlib import Path
@@ -45,10 +67,15 @@ def test_bf16_predictions_match_fp32():
     weights = Path(__file__).resolve().parents[2] / "weights" / "deepv2cd-driving"
     model = DeepV2cD.from_pretrained(weights)
     cfg = model.config
+    # Where the CPU emulates bf16 (about 30x slower than fp32), one clip and two iterations keep
+    # this quick; with the matrix units, six clips and predict's five iterations.
+    clips, iterations = (6, 5) if has_fast_bf16("cpu") else (1, 2)
     data = SynthDrive.split("val", frames=5, size=(cfg.height, cfg.width))
-    clip = collate([data[i] for i in range(6)])
-    a = model.predict(clip.images, clip.intrinsics, precision="fp32")
-    b = model.predict(clip.images, clip.intrinsics, precision="bf16")
+    clip = collate([data[i] for i in range(clips)])
+    a = model.predict(clip.images, clip.intrinsics, precision="fp32", iterations=iterations)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the slow-bf16 warning, tested above
+        b = model.predict(clip.images, clip.intrinsics, precision="bf16", iterations=iterations)
     assert a.precision == "fp32" and b.precision == "bf16"
     for name in ("depth", "sigma", "entropy", "poses", "confidence"):
         y = getattr(b, name)

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import pytest
+import torch
 
 from deepv2cd.train import load_config
 
@@ -55,6 +56,15 @@ def test_a_stage_mixes_data_sets_for_training_only(tmp_path):
     # the first two clips are the stage's own (dense), the other three the simulated lidar's (sparse)
     assert (train[0].depth > 0).float().mean() > 0.5 and (train[4].depth > 0).float().mean() < 0.3
     assert len(trainer._dataset(config.stages[0], "val", 4)) == 4
+    # repeat counts an entry's clips again: 2 own + 3 x 2 lidar, the repeats the same clips
+    twice = {**stage, "mix": [{"data": "synthdrive-lidar", "train_clips": 3, "repeat": 2}]}
+    config = load_config_dict({"model": {"preset": "cpu", "height": 32, "width": 96}, "stages": [twice]})
+    train = Trainer(config, tmp_path / "run2", show_progress=False)._dataset(config.stages[0], "train", 2)
+    assert len(train) == 8
+    assert torch.equal(train[2].depth, train[5].depth) and not torch.equal(train[2].depth, train[3].depth)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match=r"stages\.0\.mix\.0\.repeat: expected a whole number"):
+            load_config_dict({"stages": [{**stage, "mix": [{"data": "synthdrive", "repeat": bad}]}]})
     with pytest.raises(ValueError, match=r"stages\.0\.mix\.0: unknown key"):
         load_config_dict({"stages": [{**stage, "mix": [{"data": "synthdrive", "clips": 1}]}]})
     with pytest.raises(ValueError, match=r"stages\.0\.mix\.0\.data: unknown data set 'nope'"):

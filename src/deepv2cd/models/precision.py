@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import warnings
 
 import torch
 
@@ -60,7 +61,18 @@ def resolve_precision(precision: str, device: torch.device | str = "cpu") -> str
         raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
     if precision == "auto":
         return "bf16" if has_fast_bf16(device) else "fp32"
+    if precision == "bf16" and not has_fast_bf16(device):
+        _warn_slow_bf16(str(torch.device(device)))
     return precision
+
+
+@functools.cache  # once per device and process: resolve_precision runs in every forward
+def _warn_slow_bf16(device: str) -> None:
+    # Without the matrix units torch emulates bf16 convolutions: measured 30x slower than fp32 on an
+    # AVX2-only CPU. It still gives bf16's results, so it is allowed, but nobody should wait unaware.
+    warnings.warn(f"precision bf16: {device} has no fast bf16 (AMX or AVX512-BF16 on CPUs, compute "
+                  "capability >= 8.0 on CUDA), so bf16 convolutions are emulated and many times slower "
+                  "than fp32; use precision auto or fp32 here", RuntimeWarning, stacklevel=3)
 
 
 def autocast(precision: str, device: torch.device | str = "cpu"):

@@ -38,7 +38,7 @@ REMOVED = {
 }
 
 
-MIX_KEYS = ("data", "root", "split_file", "data_options", "train_clips")
+MIX_KEYS = ("data", "root", "split_file", "data_options", "train_clips", "repeat")
 
 
 @dataclass
@@ -85,7 +85,9 @@ class StageConfig:
             data_options, train_clips}`` (only ``data`` required); their clips join the stage's own
             (concatenated, shuffled together; ``train_clips`` sets each one's share), e.g. real
             frames with some synthetic ones so that fine-tuning on one drive does not forget the
-            rest. Validation stays on the stage's own data.
+            rest. ``repeat: K`` counts an entry's clips K times (a small real set weighted up
+            against a large synthetic one without copying it). Validation stays on the stage's own
+            data.
         mode: ``"supervised"`` or ``"semi"`` (photometric + pose losses, no depth ground truth).
     """
 
@@ -147,6 +149,9 @@ class StageConfig:
             if extra["data"] not in DATASETS:
                 raise ValueError(f"{here}.data: unknown data set {extra['data']!r}; "
                                  f"choose one of {', '.join(DATASETS)}")
+            repeat = extra.get("repeat", 1)
+            if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+                raise ValueError(f"{here}.repeat: expected a whole number >= 1, got {repeat!r}")
             try:
                 check_options(extra["data"], extra.get("data_options") or {})
             except ValueError as exc:

@@ -192,10 +192,13 @@ class Trainer:
                           frames=cfg.frames, size=(cfg.height, cfg.width), limit=limit, options=options)
         if split != "train" or not stage.mix:
             return build_dataset(req)
-        extra = [build_dataset(DataRequest(name=m["data"], root=m.get("root"), split="train",
-                                           split_file=m.get("split_file"), frames=cfg.frames,
-                                           size=(cfg.height, cfg.width), limit=m.get("train_clips"),
-                                           options=dict(m.get("data_options") or {}))) for m in stage.mix]
+        extra = []
+        for m in stage.mix:
+            data = build_dataset(DataRequest(name=m["data"], root=m.get("root"), split="train",
+                                             split_file=m.get("split_file"), frames=cfg.frames,
+                                             size=(cfg.height, cfg.width), limit=m.get("train_clips"),
+                                             options=dict(m.get("data_options") or {})))
+            extra += [data] * m.get("repeat", 1)  # the same clips again: a larger share of the draws
         return ConcatDataset([build_dataset(req), *extra])
 
     def _writer(self):

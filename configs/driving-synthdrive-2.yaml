@@ -3,7 +3,7 @@
 model: {preset: cpu, height: 96, width: 320}
 seed: 4
 optimizer: adam
-precision: bf16
+precision: auto  # bf16 where the hardware has fast bf16 (the recorded runs: AMX), fp32 elsewhere
 grad_clip: 1.0
 checkpoint_every: 50
 val_every: 250

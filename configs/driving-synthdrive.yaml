@@ -15,7 +15,7 @@ model: {preset: cpu, height: 96, width: 320}
 init: runs/cpu-64x192/model
 seed: 2
 optimizer: adam
-precision: bf16
+precision: auto  # bf16 where the hardware has fast bf16 (the recorded runs: AMX), fp32 elsewhere
 grad_clip: 1.0
 checkpoint_every: 50
 val_every: 200

@@ -11,7 +11,7 @@ model: {preset: cpu-indoor}
 init: weights/deepv2cd-driving
 seed: 0
 optimizer: adam
-precision: bf16
+precision: auto  # bf16 where the hardware has fast bf16 (the recorded runs: AMX), fp32 elsewhere
 grad_clip: 1.0
 checkpoint_every: 100
 val_every: 500

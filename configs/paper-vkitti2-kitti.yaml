@@ -17,6 +17,9 @@ weight_regularization: false
 checkpoint_every: 1000
 val_every: 5000
 device: auto
+# bf16 autocast on GPUs of compute capability >= 8.0 (tensor cores) and AMX CPUs, fp32 elsewhere; the
+# Gauss-Newton solve, softmax, entropy, sigma and the losses stay fp32 either way (docs/model.md)
+precision: auto
 num_workers: 8
 stages:
   - {name: motion-vk, kind: motion, data: vkitti2, root: data/vkitti2, steps: 6000, batch_size: 12,

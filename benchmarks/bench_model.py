@@ -166,9 +166,9 @@ def conv3d_rates(device: torch.device, repeats: int = 3, precisions: tuple[str, 
     x = torch.randn(1, 32, 32, 48, 272, device=device)
     flops = 4 * 2 * 27 * 32 * 32 * x[0, 0].numel()
     out = {}
-    for name, dtype, fmt in (("fp32", torch.float32, torch.contiguous_format),
-                             ("bf16_channels_last", torch.bfloat16, torch.channels_last_3d)):
-        if name.split("_")[0] not in precisions:
+    for precision, name, dtype, fmt in (("fp32", "fp32", torch.float32, torch.contiguous_format),
+                                        ("bf16", "bf16_channels_last", torch.bfloat16, torch.channels_last_3d)):
+        if precision not in precisions:
             continue
         convs = [torch.nn.Conv3d(32, 32, 3, padding=1).to(device, dtype).to(memory_format=fmt) for _ in range(4)]
         xx = x.to(dtype).contiguous(memory_format=fmt)

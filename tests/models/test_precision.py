@@ -41,8 +41,6 @@ def test_resolve_precision():
 
 
 def test_bf16_without_the_matrix_units_warns_once(monkeypatch):
-    import warnings
-
     from deepv2cd.models import precision
 
     monkeypatch.setattr(precision, "_cpu_flags", lambda: frozenset({"avx2", "fma"}))

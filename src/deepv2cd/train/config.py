@@ -82,7 +82,7 @@ class StageConfig:
             (running statistics, parameters not trained) or ``"auto"``: trained in motion stages,
             frozen in joint stages (DeepV2D's ``bn_is_training``).
         mix: more training data drawn from in the same stage, a list of ``{data, root, split_file,
-            data_options, train_clips}`` (only ``data`` required); their clips join the stage's own
+            data_options, train_clips, repeat}`` (only ``data`` required); their clips join the stage's own
             (concatenated, shuffled together; ``train_clips`` sets each one's share), e.g. real
             frames with some synthetic ones so that fine-tuning on one drive does not forget the
             rest. ``repeat: K`` counts an entry's clips K times (a small real set weighted up

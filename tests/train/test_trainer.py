@@ -55,6 +55,37 @@ def _weights(path):
     return load_file(f"{path}.safetensors")
 
 
+def test_uncertainty_stage_trains_the_head_alone(tmp_path, make_config, monkeypatch):
+    # a joint stage first, so that the depth network's volume is not random, then the head alone
+    # from those weights: its focal loss falls while every other tensor, the batch-norm running
+    # statistics included, stays bit-identical
+    common = {"augment": {"color": False, "flip": False}, "optimizer": "adam"}
+    first = Trainer(load_config(make_config([{**JOINT, "train_clips": 1, "steps": 4}], **common)),
+                    tmp_path / "joint", show_progress=False).run()
+    stage = {"name": "sigma", "kind": "uncertainty", "data": "synthdrive", "train_clips": 1, "steps": 16,
+             "batch_size": 1, "lr_depth": 3e-3, "lr_motion": 1.0}  # lr_motion is not used by this kind
+    seen = _losses(monkeypatch, "uncertainty_step")
+    cfg = load_config(make_config([stage], init=str(first), **common))
+    second = Trainer(cfg, tmp_path / "sigma", show_progress=False).run()
+    before, after = _weights(first), _weights(second)
+    assert before.keys() == after.keys()
+    head = [k for k in before if k.startswith("depth.uncertainty.")]
+    assert head and any(not torch.equal(before[k], after[k]) for k in head if before[k].is_floating_point())
+    changed = [k for k in before if not k.startswith("depth.uncertainty.") and not torch.equal(before[k], after[k])]
+    assert changed == []
+    # (a 4-step network: sigma soon reaches the best spread it can give, hence the small margin)
+    assert sum(seen[-4:]) / 4 < 0.99 * sum(seen[:2]) / 2, seen
+
+
+def test_uncertainty_stage_bad_configs(make_config):
+    stage = {"name": "sigma", "kind": "uncertainty", "data": "synthdrive"}
+    with pytest.raises(ValueError, match="stages.0.kind: 'uncertainty' trains the uncertainty head, and this model "
+                                         "has none"):
+        load_config(make_config([stage], model={"uncertainty_head": False}))
+    with pytest.raises(ValueError, match="stages.0.mode: an uncertainty stage learns sigma from depth ground truth"):
+        load_config(make_config([{**stage, "mode": "semi"}]))
+
+
 def test_killed_run_resumes_to_the_same_weights(tmp_path, make_config):
     config = make_config([{**MOTION, "steps": 4}, {**JOINT, "steps": 6}])
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -143,7 +174,7 @@ def test_cli_reports_bad_config_in_one_line(tmp_path, make_config):
     out = subprocess.run([sys.executable, "-m", "deepv2cd", "train", "--config", config, "--set", "stages.0.kind=dance",
                           "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert out.returncode == 2
-    assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of ('motion', 'joint'), "
+    assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of ('motion', 'joint', 'uncertainty'), "
                                   "got 'dance'")
 
 

@@ -25,7 +25,7 @@ import yaml
 
 from ..losses import LossWeights
 
-STAGE_KINDS = ("motion", "joint")
+STAGE_KINDS = ("motion", "joint", "uncertainty")
 MODES = ("supervised", "semi")
 MOTION_BN = ("auto", "train", "frozen")
 OPTIMIZERS = ("rmsprop-tf", "rmsprop", "adam")
@@ -48,7 +48,9 @@ class StageConfig:
     Attributes:
         name: a label (logs, checkpoints).
         kind: ``"motion"`` (stage 1: the motion network alone on ground-truth depth, perturbed
-            input poses) or ``"joint"`` (stage 2: both networks on the combined loss).
+            input poses), ``"joint"`` (stage 2: both networks on the combined loss) or
+            ``"uncertainty"`` (the uncertainty head alone, at ``lr_depth``, on the focal loss of
+            the model's own coupled inference; everything else frozen, batch norms included).
         data: a data-set name of :mod:`deepv2cd.data.registry` (``synthdrive``, ``vkitti2``, ...).
         root: its root folder (None for ``synthdrive``).
         split_file: optional split file.
@@ -129,6 +131,9 @@ class StageConfig:
             raise ValueError(f"{where}.kind: expected one of {STAGE_KINDS}, got {self.kind!r}")
         if self.mode not in MODES:
             raise ValueError(f"{where}.mode: expected one of {MODES}, got {self.mode!r}")
+        if self.kind == "uncertainty" and self.mode != "supervised":
+            raise ValueError(f"{where}.mode: an uncertainty stage learns sigma from depth ground truth; "
+                             f"expected 'supervised', got {self.mode!r}")
         if self.steps < 0 or self.batch_size < 1:
             raise ValueError(f"{where}: steps must be >= 0 and batch_size >= 1, got {self.steps}, {self.batch_size}")
         if len(self.pose_noise) != 6:
@@ -278,6 +283,10 @@ class TrainConfig:
                 # the photometric loss would get no depth signal from it
                 raise ValueError(f"stages.{i}.mode: semi-supervised training cannot use motion augmentation "
                                  "(augment.still_p, augment.rotation_deg); set them to 0")
+        if any(s.kind == "uncertainty" for s in self.stages) and not self.model_config().uncertainty_head:
+            i = next(i for i, s in enumerate(self.stages) if s.kind == "uncertainty")
+            raise ValueError(f"stages.{i}.kind: 'uncertainty' trains the uncertainty head, and this model has none "
+                             "(model.uncertainty_head: false); leave the stage out for a DeepV2D model")
         if self.loss.target < 0:
             raise ValueError(f"loss.target: expected a weight >= 0, got {self.loss.target}")
         self.model_config()  # raises on a bad model section

@@ -17,6 +17,10 @@ Stage 2 (``joint``), as DeepV2D's ``trainer.py``:
   ``pose_grad_after`` steps the depth loss's gradient is stopped at them, then it reaches the
   motion network (``depth_gt_poses`` feeds ground-truth poses instead, an explicit option);
 - loss ``L_spvd`` (or ``L_semi``, which reads no depth ground truth).
+
+An ``uncertainty`` stage: the model's coupled inference exactly as ``predict`` runs it (both
+networks frozen, the configured number of iterations), then the focal loss of its last depth head,
+in which only sigma, the uncertainty head's output, can change.
 """
 
 from __future__ import annotations
@@ -194,6 +198,35 @@ def joint_step(
     parts["pose_grad"] = float(pose_grad)
     sigma = None if depth.sigma is None else depth.sigma.detach() / s
     return StepResult(loss=loss, parts=parts, depth=depth.depth.detach() / s, sigma=sigma)
+
+
+def uncertainty_step(model, batch: Clip, config: TrainConfig, precision: str = "fp32") -> StepResult:
+    """The uncertainty head alone, on the errors the model makes at inference.
+
+    sigma is the scale of the focal loss's Laplace target ``P*`` (the paper's
+    ``softmax_d(-|z_d - Z*| / sigma)``): with the probability volume ``P`` fixed, the loss is
+    smallest for a sigma that spreads ``P*`` as far as ``P``'s mass lies from the ground truth, so
+    it learns where the frozen network is wrong. The volume comes from the model's own coupled
+    inference (``config.iterations`` motion/depth alternations, eval-mode networks, the poses it
+    predicts), not from the one-iteration training pass, because inference-time errors, those of
+    the predicted poses included, are the ones sigma is asked to rank.
+
+    Only the uncertainty head may hold trainable parameters (:func:`~deepv2cd.train.schedule.set_stage_mode`):
+    autograd then records nothing before it, and the step costs an inference plus the head's
+    backward pass.
+    """
+    s = model.config.depth_scale
+    out = model(batch.images, batch.intrinsics, iterations=model.config.iterations, precision=precision,
+                intermediate=False)
+    d = out.depth[-1]
+    gt = supervision_depth(batch) * s
+    valid = gt > 0
+    focal = L.depth_focal_loss(d.logits[-1].detach(), d.depth_values, gt, d.sigma, valid,
+                               delta=config.loss.focal_delta, form=config.loss.focal_form)
+    loss = config.loss.focal * focal  # the weight of the joint stages: the head gets the same gradient
+    parts = {"focal": float(focal.detach()), "sigma_mean": float(d.sigma.detach()[valid].mean() / s)
+             if bool(valid.any()) else 0.0}
+    return StepResult(loss=loss, parts=parts, depth=d.depth.detach() / s, sigma=d.sigma.detach() / s)
 
 
 def _meta(batch: Clip, b: int) -> dict:

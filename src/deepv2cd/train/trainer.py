@@ -33,9 +33,9 @@ from .batches import StepBatches, StepClips, mix_seed
 from .cache import PredictionCache, store_predictions
 from .config import StageConfig, TrainConfig
 from .optim import TFRMSprop
-from .schedule import learning_rate_factor, motion_norm_parameters, set_motion_norm_mode
+from .schedule import learning_rate_factor, motion_norm_parameters, set_stage_mode
 from .state import latest_state, load_training_state, save_training_state
-from .steps import joint_step, motion_step
+from .steps import joint_step, motion_step, uncertainty_step
 from .validate import validate
 
 RUN_FILE = "run.json"
@@ -168,6 +168,8 @@ class Trainer:
             "rmsprop": lambda params, lr: torch.optim.RMSprop(params, lr=lr, foreach=True),
             "adam": lambda params, lr: torch.optim.Adam(params, lr=lr, foreach=True),
         }[self.config.optimizer]
+        if stage.kind == "uncertainty":  # the head alone, at the depth network's rate
+            return {"uncertainty": make(self.model.depth.uncertainty.parameters(), stage.lr_depth)}
         motion_params = list(self.model.motion.parameters())
         if stage.motion_bn_frozen:  # DeepV2D: the motion batch norm is not trained after stage 1
             frozen = {id(p) for p in motion_norm_parameters(self.model.motion)}
@@ -180,7 +182,7 @@ class Trainer:
     def _set_lr(self, opts, stage: StageConfig, step_in_stage: int) -> None:
         factor = learning_rate_factor(stage, step_in_stage)
         for name, opt in opts.items():
-            base = stage.lr_depth if name == "depth" else stage.lr_motion
+            base = stage.lr_motion if name == "motion" else stage.lr_depth
             for group in opt.param_groups:
                 group["lr"] = base * factor
 
@@ -265,7 +267,7 @@ class Trainer:
         loader = DataLoader(StepClips(dataset, self.config, s_index, self.info.rank), batch_sampler=batches,
                             collate_fn=collate, num_workers=self.config.num_workers, generator=loader_gen)
         self.net.train()
-        set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)
+        set_stage_mode(self.model, stage)
         bar = None
         if self.info.is_main and self.show_progress:
             from tqdm import tqdm
@@ -281,6 +283,8 @@ class Trainer:
             if stage.kind == "motion":
                 run_step = partial(motion_step, batch=batch, stage=stage, config=self.config, gen=gen,
                                    precision=self.precision)
+            elif stage.kind == "uncertainty":
+                run_step = partial(uncertainty_step, batch=batch, config=self.config, precision=self.precision)
             else:
                 run_step = partial(joint_step, batch=batch, stage=stage, config=self.config, gen=gen,
                                    step=step, cache=self.cache, precision=self.precision)
@@ -299,7 +303,7 @@ class Trainer:
                 torch.nn.utils.clip_grad_value_(self.model.parameters(), self.config.grad_clip)
                 for opt in opts.values():
                     opt.step()
-                if result.depth is not None:  # stored un-augmented: a mirrored prediction is un-flipped
+                if result.depth is not None and stage.kind == "joint":  # stored un-augmented: a mirrored prediction is un-flipped
                     store_predictions(self.cache, batch.meta, result.depth, global_step)
             step += 1
             global_step += 1
@@ -363,8 +367,8 @@ class Trainer:
             warnings.warn(f"validation skipped: {exc}", stacklevel=1)
             return
         metrics = validate(self.model, val, precision=self.precision)
-        # validation puts the model back in train mode: the frozen motion batch norm again in eval
-        set_motion_norm_mode(self.model.motion, frozen=stage.motion_bn_frozen)
+        # validation puts the whole model back in train mode: the stage's frozen parts again in eval
+        set_stage_mode(self.model, stage)
         if not metrics:
             warnings.warn(f"validation skipped: the {stage.data} validation clips have no depth ground truth",
                           stacklevel=1)

@@ -1,11 +1,11 @@
-# The driving model, part 5, from part 4 (--set init=PATH: weights/deepv2cd-driving, the model
-# after configs/driving-kitti-mix-2.yaml). Parts 3-4 left sigma ranking the real drive's errors
-# only as well as the entropy does (AUSE 0.078 against 0.079): in the joint stages the head learns
-# from the one-iteration training pass, while what it is asked to rank are the errors of the
-# five-iteration inference, with predicted poses. This stage trains the uncertainty head alone on
-# that inference (kind: uncertainty; both networks frozen, batch norms included), on part 4's mix
-# (dense SynthDrive, the real drive's lidar one draw in six), so depth and poses do not change.
-# DeepV2D has no uncertainty head: its baseline stops at part 4.
+# The driving model, part 5, from part 4 (--set init=PATH: the model after the runs of
+# configs/driving-kitti-mix-2.yaml; docs/training.md lists them). After part 4, sigma ranked the
+# real drive's errors little better than the entropy (AUSE 0.065 against 0.067): in the joint
+# stages the head learns from the one-iteration training pass, while what it is asked to rank are
+# the errors of the five-iteration inference, with predicted poses. This stage trains the
+# uncertainty head alone on that inference (kind: uncertainty; both networks frozen, batch norms
+# included), on part 4's mix (dense SynthDrive, the real drive's lidar one draw in six), so depth
+# and poses do not change. DeepV2D has no uncertainty head: its baseline stops at part 4.
 # Make the drive's poses first:
 #   deepv2cd lidar-poses --root ../shared/data/real_kitti_traffic --out runs/kitti_poses
 model: {preset: cpu}
@@ -25,4 +25,4 @@ stages:
      mix: [{data: synthdrive, train_clips: 1500},
            {data: kitti-raw, root: ../shared/data/real_kitti_traffic, split_file: configs/splits/kitti_traffic_train.txt,
             data_options: {poses_root: runs/kitti_poses, clamp_to_split: true}, repeat: 4}],
-     steps: 1000, batch_size: 2, lr_depth: 1.0e-4, lr_decay_at: 0.7}
+     steps: 500, batch_size: 2, lr_depth: 1.0e-4, lr_decay_at: 0.7}

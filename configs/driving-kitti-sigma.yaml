@@ -1,6 +1,7 @@
 # The driving model, part 5, from part 4 (--set init=PATH: the model after the runs of
 # configs/driving-kitti-mix-2.yaml; docs/training.md lists them). After part 4, sigma ranked the
-# real drive's errors little better than the entropy (AUSE 0.065 against 0.067): in the joint
+# real drive's errors little better than the entropy (after three of its runs: AUSE 0.065 against
+# 0.067): in the joint
 # stages the head learns from the one-iteration training pass, while what it is asked to rank are
 # the errors of the five-iteration inference, with predicted poses. This stage trains the
 # uncertainty head alone on that inference (kind: uncertainty; both networks frozen, batch norms
@@ -25,4 +26,4 @@ stages:
      mix: [{data: synthdrive, train_clips: 1500},
            {data: kitti-raw, root: ../shared/data/real_kitti_traffic, split_file: configs/splits/kitti_traffic_train.txt,
             data_options: {poses_root: runs/kitti_poses, clamp_to_split: true}, repeat: 4}],
-     steps: 500, batch_size: 2, lr_depth: 1.0e-4, lr_decay_at: 0.7}
+     steps: 250, batch_size: 2, lr_depth: 1.0e-4, lr_decay_at: 0.7}

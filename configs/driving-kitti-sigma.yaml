@@ -3,8 +3,8 @@
 # real drive's errors little better than the entropy (after three of its runs: AUSE 0.065 against
 # 0.067): in the joint stages the head learns from the one-iteration training pass, while what it
 # is asked to rank are the errors of the five-iteration inference, with predicted poses. This
-# stage trains the uncertainty head alone on that inference (kind: uncertainty; both networks frozen, batch norms
-# included), on part 4's mix (dense SynthDrive, the real drive's lidar one draw in six), so depth
+# stage trains the uncertainty head alone on that inference (kind: uncertainty; both networks
+# frozen, batch norms included), on part 4's mix (dense SynthDrive, the real drive's lidar one draw in six), so depth
 # and poses do not change. DeepV2D has no uncertainty head: its baseline stops at part 4.
 # Make the drive's poses first:
 #   deepv2cd lidar-poses --root ../shared/data/real_kitti_traffic --out runs/kitti_poses

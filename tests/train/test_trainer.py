@@ -174,8 +174,8 @@ def test_cli_reports_bad_config_in_one_line(tmp_path, make_config):
     out = subprocess.run([sys.executable, "-m", "deepv2cd", "train", "--config", config, "--set", "stages.0.kind=dance",
                           "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert out.returncode == 2
-    assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of ('motion', 'joint', 'uncertainty'), "
-                                  "got 'dance'")
+    assert out.stderr.strip() == ("deepv2cd train: error: stages.0.kind: expected one of "
+                                  "('motion', 'joint', 'uncertainty'), got 'dance'")
 
 
 def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config):

@@ -283,13 +283,13 @@ class TrainConfig:
                 # the photometric loss would get no depth signal from it
                 raise ValueError(f"stages.{i}.mode: semi-supervised training cannot use motion augmentation "
                                  "(augment.still_p, augment.rotation_deg); set them to 0")
-        if any(s.kind == "uncertainty" for s in self.stages) and not self.model_config().uncertainty_head:
-            i = next(i for i, s in enumerate(self.stages) if s.kind == "uncertainty")
-            raise ValueError(f"stages.{i}.kind: 'uncertainty' trains the uncertainty head, and this model has none "
-                             "(model.uncertainty_head: false); leave the stage out for a DeepV2D model")
         if self.loss.target < 0:
             raise ValueError(f"loss.target: expected a weight >= 0, got {self.loss.target}")
-        self.model_config()  # raises on a bad model section
+        model = self.model_config()  # raises on a bad model section
+        for i, stage in enumerate(self.stages):
+            if stage.kind == "uncertainty" and not model.uncertainty_head:
+                raise ValueError(f"stages.{i}.kind: 'uncertainty' trains the uncertainty head, and this model has "
+                                 "none (model.uncertainty_head: false); leave the stage out for a DeepV2D model")
 
     def model_config(self):
         from ..models import ModelConfig

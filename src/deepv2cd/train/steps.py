@@ -224,8 +224,7 @@ def uncertainty_step(model, batch: Clip, config: TrainConfig, precision: str = "
     focal = L.depth_focal_loss(d.logits[-1].detach(), d.depth_values, gt, d.sigma, valid,
                                delta=config.loss.focal_delta, form=config.loss.focal_form)
     loss = config.loss.focal * focal  # the weight of the joint stages: the head gets the same gradient
-    parts = {"focal": float(focal.detach()), "sigma_mean": float(d.sigma.detach()[valid].mean() / s)
-             if bool(valid.any()) else 0.0}
+    parts = {"focal": float(focal.detach()), "sigma_mean": float(L.masked_mean(d.sigma.detach(), valid) / s)}
     return StepResult(loss=loss, parts=parts, depth=d.depth.detach() / s, sigma=d.sigma.detach() / s)
 
 

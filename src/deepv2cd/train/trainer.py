@@ -303,7 +303,9 @@ class Trainer:
                 torch.nn.utils.clip_grad_value_(self.model.parameters(), self.config.grad_clip)
                 for opt in opts.values():
                     opt.step()
-                if result.depth is not None and stage.kind == "joint":  # stored un-augmented: a mirrored prediction is un-flipped
+                # the cache feeds the joint stages' motion network; stored un-augmented (a mirrored
+                # prediction is un-flipped)
+                if result.depth is not None and stage.kind == "joint":
                     store_predictions(self.cache, batch.meta, result.depth, global_step)
             step += 1
             global_step += 1

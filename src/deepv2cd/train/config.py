@@ -91,6 +91,10 @@ class StageConfig:
             against a large synthetic one without copying it). Validation stays on the stage's own
             data.
         mode: ``"supervised"`` or ``"semi"`` (photometric + pose losses, no depth ground truth).
+        ema_decay: with a value in (0, 1), the stage keeps an exponential moving average of the
+            weights and batch-norm statistics (``A = decay * A + (1 - decay) * W`` after every
+            step; :class:`~deepv2cd.train.average.WeightAverage`), validates it and ends with it:
+            the next stage and the run's model start from the average. 0 (default) = off.
     """
 
     name: str = "stage"
@@ -115,6 +119,7 @@ class StageConfig:
     motion_bn: str = "auto"
     mix: list[dict] = field(default_factory=list)
     mode: str = "supervised"
+    ema_decay: float = 0.0
 
     @property
     def motion_bn_frozen(self) -> bool:
@@ -161,6 +166,8 @@ class StageConfig:
                 check_options(extra["data"], extra.get("data_options") or {})
             except ValueError as exc:
                 raise ValueError(f"{here}.{exc}") from None
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"{where}.ema_decay: expected 0 (off) or a decay in (0, 1), got {self.ema_decay}")
         for name in ("lr_decay_at",):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{where}.{name}: expected a value in [0, 1], got {getattr(self, name)}")

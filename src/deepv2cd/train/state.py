@@ -22,6 +22,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from ..utils.atomic import atomic_path, atomic_write_text
+from .average import WeightAverage
 
 
 def _flatten_optimizer(opt_state: dict, prefix: str, tensors: dict[str, torch.Tensor]) -> dict:
@@ -80,6 +81,7 @@ def save_training_state(
     model: torch.nn.Module,
     optimizers: dict[str, torch.optim.Optimizer],
     info: dict[str, Any],
+    average=None,
 ) -> Path:
     """Write the pair for ``step`` into ``folder``, point ``latest`` at it, delete older pairs.
 
@@ -89,6 +91,7 @@ def save_training_state(
         model: the (unwrapped) model.
         optimizers: name -> optimiser.
         info: JSON-serialisable run information (step, stage, cache index, config, ...).
+        average: the stage's :class:`~deepv2cd.train.average.WeightAverage`, if it keeps one.
 
     Returns:
         The path of the pair without suffix.
@@ -100,6 +103,8 @@ def save_training_state(
     opt_json = {name: _flatten_optimizer(opt.state_dict(), f"opt.{name}", tensors) for name, opt in optimizers.items()}
     rng_tensors, rng_json = random_states()
     tensors.update(rng_tensors)
+    if average is not None:
+        tensors.update(average.state_tensors())
     weights = stem.with_suffix(".safetensors")
     with atomic_path(weights) as tmp:
         save_file(tensors, str(tmp))
@@ -125,10 +130,13 @@ def load_training_state(
     model: torch.nn.Module,
     optimizers: dict[str, torch.optim.Optimizer],
     restore_random: bool = True,
+    average=None,
 ) -> dict[str, Any]:
     """Restore what :func:`save_training_state` wrote (``stem`` = pair path without suffix).
 
-    Optimisers absent from the checkpoint (a stage that had just finished) keep their fresh state.
+    Optimisers absent from the checkpoint (a stage that had just finished) keep their fresh state,
+    and so does ``average`` (a :class:`~deepv2cd.train.average.WeightAverage`) when the checkpoint
+    holds none.
 
     Returns:
         The ``info`` dict.
@@ -159,6 +167,8 @@ def load_training_state(
     for name, opt in optimizers.items():
         if name in meta["optimizers"]:
             opt.load_state_dict(_unflatten_optimizer(meta["optimizers"][name], tensors))
+    if average is not None:
+        average.load_state_tensors(tensors)
     if restore_random:
         set_random_states(tensors, meta["random"])
     return meta["info"]
@@ -168,7 +178,8 @@ def export_latest(run_dir: str | os.PathLike, path: str | os.PathLike, record: d
     """Write the model of a run's latest checkpoint as a checkpoint ``model.save`` would write.
 
     For a run stopped before its end (Ctrl-C, a time budget): the weights are those of the last
-    checkpoint, and the training record says how far the run got.
+    checkpoint (its weight average where the stage keeps one: the weights the stage would have
+    ended with), and the training record says how far the run got.
 
     Args:
         run_dir: the run folder (holds ``run.json`` and ``checkpoints/``).
@@ -189,12 +200,16 @@ def export_latest(run_dir: str | os.PathLike, path: str | os.PathLike, record: d
     run = json.loads(run_file.read_text())
     config = load_config_dict(run["config"])
     model = DeepV2cD(config.model_config())
-    info = load_training_state(stem, model, {}, restore_random=False)
+    average = WeightAverage(model, 0.5)  # the decay does not matter: only its tensors are read
+    info = load_training_state(stem, model, {}, restore_random=False, average=average)
+    averaged = average.updates > 0
+    average.copy_to(model)
     full = {
         "config": run["config"],
         "command": run.get("command", ""),
         "steps": info["global_step"],
         "stopped_early": True,
+        "weights": "average" if averaged else "last",
         "wall_time_s": round(info.get("elapsed_s", 0.0), 1),
         "skipped_steps": info.get("skipped_steps", 0),
         "validation": info.get("history", []),

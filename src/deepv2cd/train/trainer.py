@@ -29,6 +29,7 @@ from ..data.clip import collate
 from ..data.registry import TRAINING_ONLY_OPTIONS, DataRequest, build_dataset
 from ..utils.atomic import atomic_write_text
 from . import distributed as D
+from .average import WeightAverage
 from .batches import StepBatches, StepClips, mix_seed
 from .cache import PredictionCache, store_predictions
 from .config import StageConfig, TrainConfig
@@ -256,8 +257,10 @@ class Trainer:
         sampler = DistributedSampler(dataset, num_replicas=self.info.world_size, rank=self.info.rank, shuffle=True,
                                      seed=self.config.seed + s_index, drop_last=True)
         opts = self._optimizers(stage)
+        # the weight average starts with the stage (from its first step's weights)
+        average = WeightAverage(self.model, stage.ema_decay) if stage.ema_decay > 0 else None
         if resumed_state is not None:
-            info = load_training_state(resumed_state, self.model, opts)
+            info = load_training_state(resumed_state, self.model, opts, average=average)
             self.cache.index = dict(info.get("cache_index", {}))
             self.cache.prune()
         batches = StepBatches(sampler, stage.batch_size, first, stage.steps)
@@ -303,6 +306,8 @@ class Trainer:
                 torch.nn.utils.clip_grad_value_(self.model.parameters(), self.config.grad_clip)
                 for opt in opts.values():
                     opt.step()
+                if average is not None:
+                    average.update(self.model)
                 # the cache feeds the joint stages' motion network; stored un-augmented (a mirrored
                 # prediction is un-flipped)
                 if result.depth is not None and stage.kind == "joint":
@@ -320,10 +325,12 @@ class Trainer:
                         t_last, n_last = time.time(), 0
             done = step >= stage.steps
             stop = self._interrupted or (self.stop_after is not None and global_step >= self.stop_after)
+            if done and average is not None:
+                average.copy_to(self.model)  # the stage ends with its average
             if (self.config.val_every and global_step % self.config.val_every == 0) or done:
-                self._validate(global_step, stage)
+                self._validate(global_step, stage, self.model if average is None or done else average.module)
             if global_step % self.config.checkpoint_every == 0 or done or stop:
-                self._checkpoint(s_index, step, global_step, opts, stage, done)
+                self._checkpoint(s_index, step, global_step, opts, stage, done, None if done else average)
             if stop:
                 break
         if bar is not None:
@@ -360,7 +367,8 @@ class Trainer:
                 writer.add_image("abs_rel_error", colorize(err, "inferno", 0, 0.3, valid=gt > 0), global_step,
                                  dataformats="HWC")
 
-    def _validate(self, global_step: int, stage: StageConfig) -> None:
+    def _validate(self, global_step: int, stage: StageConfig, model: torch.nn.Module) -> None:
+        """Validate ``model``: the trained one, or the stage's weight average where it keeps one."""
         if not self.info.is_main or stage.kind == "motion" or self.config.val_clips <= 0:
             return
         try:
@@ -368,7 +376,7 @@ class Trainer:
         except ValueError as exc:  # a data set without a validation split
             warnings.warn(f"validation skipped: {exc}", stacklevel=1)
             return
-        metrics = validate(self.model, val, precision=self.precision)
+        metrics = validate(model, val, precision=self.precision)
         # validation puts the whole model back in train mode: the stage's frozen parts again in eval
         set_stage_mode(self.model, stage)
         if not metrics:
@@ -379,10 +387,12 @@ class Trainer:
         writer = self._writer()
         for k, v in metrics.items():
             writer.add_scalar(f"val/{k}", v, global_step)
-        print(f"[val] step {global_step} ({stage.name}): " + ", ".join(f"{k} {v:.4f}" for k, v in metrics.items()),
-              file=sys.stderr)
+        which = "" if model is self.model else ", weight average"
+        values = ", ".join(f"{k} {v:.4f}" for k, v in metrics.items())
+        print(f"[val] step {global_step} ({stage.name}{which}): {values}", file=sys.stderr)
 
-    def _checkpoint(self, s_index: int, step: int, global_step: int, opts, stage: StageConfig, done: bool) -> None:
+    def _checkpoint(self, s_index: int, step: int, global_step: int, opts, stage: StageConfig, done: bool,
+                    average: WeightAverage | None) -> None:
         if not self.info.is_main:
             D.barrier(self.info)
             return
@@ -393,7 +403,7 @@ class Trainer:
             "cache_index": dict(self.cache.index), "elapsed_s": time.time() - self._t0,
             "history": self.history, "skipped_steps": self.skipped_steps,
         }
-        save_training_state(self.paths.checkpoints, global_step, self.model, {} if done else opts, info)
+        save_training_state(self.paths.checkpoints, global_step, self.model, {} if done else opts, info, average)
         self.cache.prune()
         D.barrier(self.info)
 

@@ -1,5 +1,6 @@
 """The weight average: the closed-form EMA of weights and batch-norm statistics, in a stage and on resume."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -87,12 +88,11 @@ def test_a_stage_validates_and_ends_with_the_average_of_its_steps(tmp_path, make
 
     def spy(model, dataset, **kwargs):
         seen[len(seen) + 1] = {k: v.clone() for k, v in _floats(model.state_dict()).items()}
-        return {}
+        return {"abs_rel": 0.5}
 
     monkeypatch.setattr(trainer_module, "validate", spy)
     averaged_cfg = load_config(make_config([{**STAGE, "ema_decay": d}], val_every=2, val_clips=1, **common))
-    with pytest.warns(UserWarning, match="validation skipped"):
-        out = Trainer(averaged_cfg, tmp_path / "avg", show_progress=False).run()
+    out = Trainer(averaged_cfg, tmp_path / "avg", show_progress=False).run()
     w1, w2, w3 = raw
     assert any(not torch.allclose(w1[k], w3[k]) for k in w1)
     a2 = {k: d * w1[k] + (1 - d) * w2[k] for k in w1}
@@ -101,14 +101,15 @@ def test_a_stage_validates_and_ends_with_the_average_of_its_steps(tmp_path, make
         torch.testing.assert_close(seen[1][k], a2[k], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(seen[2][k], a3[k], rtol=1e-5, atol=1e-6)
     ended = load_file(f"{out}.safetensors")
+    history = json.loads(Path(f"{out}.json").read_text())["training"]["validation"]
+    assert [(h["global_step"], h.get("weights")) for h in history] == [(2, "average"), (3, None)]
     for k in w1:
         torch.testing.assert_close(ended[k], a3[k], rtol=1e-5, atol=1e-6)
 
     # stopped after step 2 and resumed, the average comes back from the checkpoint: same weights
     stopped = tmp_path / "stopped"
-    with pytest.warns(UserWarning, match="validation skipped"):
-        assert Trainer(averaged_cfg, stopped, show_progress=False, stop_after=2).run() is None
-        resumed = Trainer(averaged_cfg, stopped, resume=True, show_progress=False).run()
+    assert Trainer(averaged_cfg, stopped, show_progress=False, stop_after=2).run() is None
+    resumed = Trainer(averaged_cfg, stopped, resume=True, show_progress=False).run()
     again = load_file(f"{resumed}.safetensors")
     for k in ended:
         assert torch.equal(again[k], ended[k]), k
@@ -118,8 +119,7 @@ def test_a_stage_validates_and_ends_with_the_average_of_its_steps(tmp_path, make
     from deepv2cd.train.state import export_latest
 
     halfway = tmp_path / "halfway"
-    with pytest.warns(UserWarning, match="validation skipped"):
-        assert Trainer(averaged_cfg, halfway, show_progress=False, stop_after=2).run() is None
+    assert Trainer(averaged_cfg, halfway, show_progress=False, stop_after=2).run() is None
     exported = DeepV2cD.from_pretrained(export_latest(halfway, tmp_path / "exported"))
     assert exported.training_record["weights"] == "average"
     for k, v in _floats(exported.state_dict()).items():

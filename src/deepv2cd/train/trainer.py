@@ -383,11 +383,14 @@ class Trainer:
             warnings.warn(f"validation skipped: the {stage.data} validation clips have no depth ground truth",
                           stacklevel=1)
             return
-        self.history.append({"global_step": global_step, "stage": stage.name, **metrics})
+        entry = {"global_step": global_step, "stage": stage.name, **metrics}
+        if model is not self.model:
+            entry["weights"] = "average"
+        self.history.append(entry)
         writer = self._writer()
         for k, v in metrics.items():
             writer.add_scalar(f"val/{k}", v, global_step)
-        which = "" if model is self.model else ", weight average"
+        which = ", weight average" if "weights" in entry else ""
         values = ", ".join(f"{k} {v:.4f}" for k, v in metrics.items())
         print(f"[val] step {global_step} ({stage.name}{which}): {values}", file=sys.stderr)
 

@@ -1,11 +1,12 @@
-# The driving model, part 5, from part 4 (--set init=PATH: the model after the runs of
-# configs/driving-kitti-mix-2.yaml; docs/training.md lists them). After part 4, sigma ranked the
-# real drive's errors little better than the entropy (after three of its runs: AUSE 0.065 against
-# 0.067): in the joint stages the head learns from the one-iteration training pass, while what it
-# is asked to rank are the errors of the five-iteration inference, with predicted poses. This
-# stage trains the uncertainty head alone on that inference (kind: uncertainty; both networks
-# frozen, batch norms included), on part 4's mix (dense SynthDrive, the real drive's lidar one draw in six), so depth
-# and poses do not change. DeepV2D has no uncertainty head: its baseline stops at part 4.
+# The driving model, last part, from the last mix run (--set init=PATH: the model after the runs of
+# configs/driving-kitti-mix-2.yaml and driving-kitti-mix-3.yaml; docs/training.md lists them).
+# After the mix, sigma ranked the real drive's errors little better than the entropy (after three
+# runs of part 4: AUSE 0.065 against 0.067): in the joint stages the head learns from the
+# one-iteration training pass, while what it is asked to rank are the errors of the five-iteration
+# inference, with predicted poses. This stage trains the uncertainty head alone on that inference
+# (kind: uncertainty; both networks frozen, batch norms included), on the same mix (dense
+# SynthDrive, the real drive's lidar one draw in six), so depth and poses do not change. DeepV2D
+# has no uncertainty head: its baseline stops at the mix.
 # Make the drive's poses first:
 #   deepv2cd lidar-poses --root ../shared/data/real_kitti_traffic --out runs/kitti_poses
 model: {preset: cpu}

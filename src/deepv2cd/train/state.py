@@ -81,7 +81,7 @@ def save_training_state(
     model: torch.nn.Module,
     optimizers: dict[str, torch.optim.Optimizer],
     info: dict[str, Any],
-    average=None,
+    average: WeightAverage | None = None,
 ) -> Path:
     """Write the pair for ``step`` into ``folder``, point ``latest`` at it, delete older pairs.
 
@@ -130,7 +130,7 @@ def load_training_state(
     model: torch.nn.Module,
     optimizers: dict[str, torch.optim.Optimizer],
     restore_random: bool = True,
-    average=None,
+    average: WeightAverage | None = None,
 ) -> dict[str, Any]:
     """Restore what :func:`save_training_state` wrote (``stem`` = pair path without suffix).
 

@@ -1,5 +1,6 @@
-"""What the model-comparison benchmarks (``driving.py``, ``indoor.py``) share: the depth block of an
-evaluation, number formatting, and the NAME=PATH loop that merges its rows into ``OUT.json`` / ``OUT.md``."""
+"""What the model-comparison benchmarks (``driving.py``, ``indoor.py``) share: loading a checkpoint,
+the depth block of an evaluation, number formatting, and the NAME=PATH loop that merges its rows into
+``OUT.json`` / ``OUT.md``."""
 
 from __future__ import annotations
 
@@ -9,6 +10,28 @@ from collections.abc import Callable
 from pathlib import Path
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+
+
+def load_model(path: str, refine_poses: bool | None = None):
+    """A checkpoint in eval mode; ``refine_poses`` (None: the checkpoint's setting) sets its
+    ``photometric_refinement``, so every ``predict`` of the benchmark runs with or without it."""
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(path).eval()
+    if refine_poses is None or refine_poses == model.config.photometric_refinement:
+        return model
+    other = DeepV2cD(model.config.replace(photometric_refinement=refine_poses))
+    other.load_state_dict(model.state_dict())
+    other.training_record = model.training_record
+    return other.eval()
+
+
+def add_refine_option(parser) -> None:
+    """``--refine-poses`` / ``--no-refine-poses`` (default: each checkpoint's own setting)."""
+    import argparse
+
+    parser.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
+                        help="photometric pose refinement on or off (default: each checkpoint's setting)")
 
 
 def depth_block(results: dict, orders: tuple[str, ...] = ("sigma", "entropy", "random")) -> dict:

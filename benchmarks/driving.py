@@ -12,7 +12,8 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline, before and after each re
   poses over the one with identity poses, and how much the translations lie along the optical axis.
 
     python benchmarks/driving.py --checkpoint NAME=PATH [--checkpoint NAME=PATH ...] \\
-        [--poses-root runs/kitti_poses] [--out benchmarks/results/driving]
+        [--poses-root runs/kitti_poses] [--out benchmarks/results/driving] \\
+        [--refine-poses | --no-refine-poses]
 
 Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
 """
@@ -22,7 +23,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from _compare import compare, depth_block  # beside this script (run as python benchmarks/driving.py)
+from _compare import add_refine_option, compare, depth_block, load_model  # beside this script
 from _compare import f as _f
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,15 +44,13 @@ def _depth_block(results: dict) -> dict:
     return out
 
 
-def evaluate_checkpoint(path: str, poses_root: str, out_dir: Path | None) -> dict:
+def evaluate_checkpoint(path: str, poses_root: str, out_dir: Path | None, refine_poses: bool | None = None) -> dict:
     from deepv2cd.data.registry import DataRequest, build_dataset
     from deepv2cd.eval import evaluate
-    from deepv2cd.models import DeepV2cD
-
-    model = DeepV2cD.from_pretrained(path).eval()
+    model = load_model(path, refine_poses)
     cfg = model.config
     size = (cfg.height, cfg.width)
-    row: dict = {"checkpoint": path, "size": list(size)}
+    row: dict = {"checkpoint": path, "size": list(size), "pose_refinement": cfg.photometric_refinement}
     synth = build_dataset(DataRequest(name="synthdrive", split="test", frames=cfg.frames, size=size))
     row["synthdrive_test"] = _depth_block(evaluate(model, synth, "synthdrive", None, progress=False, report=False))
     if REAL_DRIVE.is_dir():
@@ -114,10 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--poses-root", default=str(ROOT / "runs" / "kitti_poses"))
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "driving"))
     p.add_argument("--reports", default=None, help="folder for the real frames' eval reports (default: none)")
+    add_refine_option(p)
     args = p.parse_args(argv)
     reports = Path(args.reports) if args.reports else None
-    return compare(args.checkpoint, Path(args.out), lambda path: evaluate_checkpoint(path, args.poses_root, reports),
-                   markdown)
+    return compare(args.checkpoint, Path(args.out),
+                   lambda path: evaluate_checkpoint(path, args.poses_root, reports, args.refine_poses), markdown)
 
 
 if __name__ == "__main__":

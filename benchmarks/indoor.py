@@ -14,7 +14,7 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline):
   with the predicted depth and poses over the one with identity poses, and over a constant depth.
 
     python benchmarks/indoor.py --checkpoint NAME=PATH [--checkpoint NAME=PATH ...] \\
-        [--clips 64] [--out benchmarks/results/indoor]
+        [--clips 64] [--out benchmarks/results/indoor] [--refine-poses | --no-refine-poses]
 
 Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
 """
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _compare import compare, depth_block  # beside this script (run as python benchmarks/indoor.py)
+from _compare import add_refine_option, compare, depth_block, load_model  # beside this script
 from _compare import f as _f
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,16 +81,15 @@ def demo_clip(model, folder: Path) -> dict:
             "rotation_max_deg": r["rotation_max_deg"], "depth_median": r["depth_median"]}
 
 
-def evaluate_checkpoint(path: str, clips: int) -> dict:
+def evaluate_checkpoint(path: str, clips: int, refine_poses: bool | None = None) -> dict:
     from deepv2cd.data.registry import DataRequest, build_dataset
     from deepv2cd.eval import evaluate
-    from deepv2cd.models import DeepV2cD
-
-    model = DeepV2cD.from_pretrained(path).eval()
+    model = load_model(path, refine_poses)
     cfg = model.config
     size = (cfg.height, cfg.width)
     test = build_dataset(DataRequest(name="synthroom", split="test", frames=cfg.frames, size=size, limit=clips))
-    row: dict = {"checkpoint": path, "size": list(size), "frames": cfg.frames}
+    row: dict = {"checkpoint": path, "size": list(size), "frames": cfg.frames,
+                 "pose_refinement": cfg.photometric_refinement}
     row["synthroom_test"] = depth_block(evaluate(model, test, "synthroom", None, progress=False, report=False))
     with torch.inference_mode():
         row["synthroom_poses"] = pose_block(model, test)
@@ -147,8 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", action="append", required=True, metavar="NAME=PATH")
     p.add_argument("--clips", type=int, default=64, help="clips of the test split (default: all 64)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "indoor"))
+    add_refine_option(p)
     args = p.parse_args(argv)
-    return compare(args.checkpoint, Path(args.out), lambda path: evaluate_checkpoint(path, args.clips), markdown)
+    return compare(args.checkpoint, Path(args.out),
+                   lambda path: evaluate_checkpoint(path, args.clips, args.refine_poses), markdown)
 
 
 if __name__ == "__main__":

@@ -315,6 +315,25 @@ def tiny_checkpoint(tmp_path_factory):
     return path
 
 
+def test_refine_poses_option_reaches_the_model_and_the_summary(tmp_path, tiny_checkpoint, fake_checkpoint, capsys):
+    inp = write_frames(tmp_path / "clip", 3, size=(32, 96), intrinsics="60 60 47.5 15.5")
+    summaries, poses = {}, {}
+    for flag in ("--refine-poses", "--no-refine-poses"):
+        out = tmp_path / flag
+        assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(inp), "--out", str(out),
+                     "--no-progress", "--device", "cpu", flag]) == 0
+        summaries[flag] = json.loads((out / "summary.json").read_text())["options"]["pose_refinement"]
+        poses[flag] = read_poses_kitti(out / "trajectory_kitti.txt")
+    assert summaries == {"--refine-poses": True, "--no-refine-poses": False}
+    assert not np.allclose(poses["--refine-poses"], poses["--no-refine-poses"], atol=1e-6)
+    # a model without the refinement refuses the option in one line instead of ignoring it
+    capsys.readouterr()
+    rc = main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=trajectory(3))), "--input", str(inp),
+               "--out", str(tmp_path / "fake"), "--no-progress", "--refine-poses"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "photometric pose refinement" in err[-1] and "Traceback" not in "".join(err)
+
+
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"real demo clips not found at {REAL}")
 @pytest.mark.parametrize("clip", ["kitti_0", "kitti_1", "nyu_0", "scannet_0"])
 def test_predict_runs_on_the_real_clips(tmp_path, tiny_checkpoint, clip, capsys):

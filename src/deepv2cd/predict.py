@@ -135,7 +135,7 @@ def _batches(windows: Sequence[Window], batch_size: int) -> Iterator[list[Window
 
 def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Window], iterations: int | None = None,
                 mode: str = "keyframe", batch_size: int = 1, progress: bool = False,
-                precision: str = "auto") -> Iterator[KeyframeResult]:
+                precision: str = "auto", refine_poses: bool | None = None) -> Iterator[KeyframeResult]:
     """Run ``model.predict`` on every window, yielding results as they come (long videos stream).
 
     Args:
@@ -149,6 +149,8 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         batch_size: windows per model call.
         progress: show a progress bar on stderr.
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` (see :meth:`~deepv2cd.DeepV2cD.predict`).
+        refine_poses: photometric pose refinement on or off (None: the model's setting; see
+            :meth:`~deepv2cd.DeepV2cD.predict`).
     """
     from tqdm.auto import tqdm
 
@@ -158,8 +160,7 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         raise ValueError(f"batch_size: expected a positive integer, got {batch_size}")
     load = frames.images if hasattr(frames, "images") else (lambda idx: frames[list(idx)])
     K = torch.as_tensor(intrinsics, dtype=torch.float32).reshape(4)
-    # models of other kinds (wrappers, baselines) may not take a precision
-    extra = {"precision": precision} if "precision" in inspect.signature(model.predict).parameters else {}
+    extra = predict_options(model, precision, refine_poses)
     bar = tqdm(total=len(windows), desc="predict", unit="keyframe", disable=not progress, leave=False)
     try:
         for batch in _batches(windows, batch_size):
@@ -275,18 +276,41 @@ def range_end_share(depth: torch.Tensor, min_depth: float, max_depth: float, mar
     return float(((d <= min_depth + span) | (d >= max_depth - span)).double().mean())
 
 
+def predict_options(model, precision: str = "auto", refine_poses: bool | None = None) -> dict:
+    """The keyword arguments of ``model.predict`` for these options, those it takes.
+
+    Models of other kinds (wrappers, baselines) may take neither a precision nor ``refine_poses``;
+    asking such a model for a pose refinement is an error rather than silently ignored.
+    """
+    params = inspect.signature(model.predict).parameters
+    out = {"precision": precision} if "precision" in params else {}
+    if refine_poses is not None:
+        if "refine_poses" not in params:
+            raise ValueError(f"refine_poses: {type(model).__name__}.predict has no photometric pose refinement")
+        out["refine_poses"] = refine_poses
+    return out
+
+
+def pose_refinement_used(model, refine_poses: bool | None = None) -> bool:
+    """Whether ``predict`` refines poses photometrically: the option, else the model's setting."""
+    if refine_poses is not None:
+        return bool(refine_poses)
+    return bool(getattr(getattr(model, "config", None), "photometric_refinement", False))
+
+
 def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: Sequence[Window],
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,
-                     progress: bool = False, keep_results: bool = False, precision: str = "auto") -> dict:
+                     progress: bool = False, keep_results: bool = False, precision: str = "auto",
+                     refine_poses: bool | None = None) -> dict:
     """Run every window and write all outputs (see :mod:`deepv2cd.io.outputs`) into ``out_dir``.
 
     Keyframes are written as they are predicted, so a long video never holds more than one batch of
     results in memory (unless ``keep_results``).
 
     Args:
-        model, frames, intrinsics, windows, iterations, mode, batch_size, progress, precision: as for
-            :func:`run_windows`.
+        model, frames, intrinsics, windows, iterations, mode, batch_size, progress, precision,
+            refine_poses: as for :func:`run_windows`.
         out_dir: an existing folder (the command line builds it under a temporary name).
         names: every frame's name; timestamps: every frame's time in seconds.
         keep: percentage of the most certain pixels kept in the point clouds.
@@ -302,7 +326,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
     entries, window_poses, kept = [], [], []
     cfg = getattr(model, "config", None)
     for result in run_windows(model, frames, intrinsics, windows, iterations=iterations, mode=mode,
-                              batch_size=batch_size, progress=progress, precision=precision):
+                              batch_size=batch_size, progress=progress, precision=precision,
+                              refine_poses=refine_poses):
         entries.append(write_keyframe(out_dir, result, intrinsics, names, timestamps, keep=keep,
                                       binary_ply=binary_ply))
         if hasattr(cfg, "min_depth") and hasattr(cfg, "max_depth"):

@@ -30,6 +30,20 @@ def checkpoint(tmp_path_factory):
     return path
 
 
+def test_eval_with_pose_refinement_records_it_and_changes_the_poses(checkpoint, tmp_path):
+    _needs("deepv2cd.data.synthdrive", "SynthDrive")
+    runs = {}
+    for flag in ("--refine-poses", "--no-refine-poses"):
+        out = tmp_path / flag
+        assert main(["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--limit", "2", "--out",
+                     str(out), "--no-report", "--no-progress", flag]) == 0
+        runs[flag] = json.loads((out / "metrics.json").read_text())
+    on, off = runs["--refine-poses"], runs["--no-refine-poses"]
+    assert on["protocol"]["pose_refinement"].startswith("photometric") and off["protocol"]["pose_refinement"] == "none"
+    assert on["depth"]["abs_rel"] == off["depth"]["abs_rel"]  # the depth is not touched
+    assert on["poses"]["rot_deg"] != off["poses"]["rot_deg"]
+
+
 def _one_line_error(capsys, argv):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -50,6 +64,7 @@ def test_eval_synthdrive_writes_metrics_and_report(checkpoint, tmp_path, capsys)
     check_schema(results)
     assert results["count"] + results["skipped"] == 8
     assert results["protocol"]["iterations"] == 1 and results["protocol"]["size"] == [64, 128]
+    assert results["protocol"]["pose_refinement"] == "none"  # the config's default
     assert results["model"]["config"]["width"] == 128 and results["model"]["checkpoint"].endswith("tiny")
     assert 0 < results["depth"]["abs_rel"] < 10 and 0 <= results["depth"]["a1"] <= 1
     md = (out / "report.md").read_text()

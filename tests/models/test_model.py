@@ -176,12 +176,49 @@ def test_predict_keeps_training_mode(model):
         (torch.rand(2, 3, 32, 64), K_TINY, {"keyframe": 2}, "keyframe"),
         (torch.rand(2, 3, 32, 64), K_TINY, {"iterations": 0}, "iterations"),
         (torch.rand(2, 3, 32, 64), K_TINY, {"mode": "all"}, "mode"),
+        (torch.rand(2, 3, 32, 64), K_TINY, {"refine_poses": "yes"}, "refine_poses"),
         ("frames.png", K_TINY, {}, "images"),
     ],
 )
 def test_bad_input_raises_one_clear_value_error(model, images, intrinsics, kwargs, word):
     with pytest.raises(ValueError, match=word):
         model.predict(images, intrinsics, **kwargs)
+
+
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_photometric_refinement_fits_the_last_poses_through_the_final_depth(model, iterations):
+    """The refined poses are the direct alignment of the motion network's last poses through the
+    final depth, appended as the last pose set; the depth is the unrefined run's."""
+    from deepv2cd.geometry.direct import PhotometricRefinement, refine_poses_photometric
+
+    torch.manual_seed(1)
+    images = _images(3, b=1)
+    K = torch.tensor([K_TINY])
+    settings = PhotometricRefinement()
+    with torch.no_grad():
+        out = model(images, K, iterations=iterations, intermediate=False, refinement=settings)
+        plain = model(images, K, iterations=iterations, intermediate=False)
+    m = out.motion[-1]
+    assert len(m.poses) == len(plain.motion[-1].poses) + 1
+    assert torch.allclose(m.poses[-2], plain.final_poses, atol=1e-5)
+    assert torch.allclose(out.final_depth, plain.final_depth, atol=1e-5)
+    expected, info = refine_poses_photometric(images, plain.final_depth, plain.final_poses, K, settings)
+    assert torch.allclose(out.final_poses, expected, atol=1e-5)
+    assert not torch.allclose(expected, plain.final_poses, atol=1e-4)
+    assert (info["cost_after"] <= info["cost_before"]).all()
+
+
+def test_predict_refines_as_the_config_says(model):
+    images = _images(3)
+    on = DeepV2cD(model.config.replace(photometric_refinement=True)).eval()
+    on.load_state_dict(model.state_dict())
+    a = on.predict(images, K_TINY, iterations=2)
+    b = model.predict(images, K_TINY, iterations=2, refine_poses=True)
+    c = on.predict(images, K_TINY, iterations=2, refine_poses=False)
+    d = model.predict(images, K_TINY, iterations=2)
+    assert torch.equal(a.poses, b.poses) and torch.equal(a.depth, b.depth)
+    assert torch.equal(c.poses, d.poses) and torch.equal(c.depth, d.depth)
+    assert not torch.allclose(a.poses, d.poses)
 
 
 def test_forward_rejects_sizes_it_cannot_divide(model):

@@ -40,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="cpu, cuda, ... (default: cuda when available)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
+                   help="refine the poses by direct photometric alignment through the final depth "
+                        "(default: the model's setting, on for the shipped models)")
     p.add_argument("--compile", action="store_true",
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace --out even when it is not a demo folder")
@@ -90,7 +93,7 @@ def run(args) -> int:
     from ..io.ground_truth import compare_with_ground_truth
     from ..io.page import write_index
     from ..models.precision import resolve_precision
-    from ..predict import Window, predict_sequence
+    from ..predict import Window, pose_refinement_used, predict_sequence
     from ..utils.atomic import atomic_directory, atomic_write_text
 
     start = time.perf_counter()
@@ -129,7 +132,7 @@ def run(args) -> int:
         result = predict_sequence(model, clip.images[in_time], clip.intrinsics, tmp,
                                   [Window(tuple(range(n)), keyframe)], names, [float(t) for t in range(n)],
                                   iterations=args.iterations, keep=args.keep, progress=not args.no_progress,
-                                  keep_results=True, precision=precision)
+                                  keep_results=True, precision=precision, refine_poses=args.refine_poses)
         prediction = result.pop("results")[0]
         # back to the clip's order (keyframe first) for the comparison with its ground-truth poses
         prediction = dataclasses.replace(prediction, poses=prediction.poses[order])
@@ -147,7 +150,8 @@ def run(args) -> int:
             "model": model_summary(model, weights, trained),
             "options": {"frames": n, "stride": "one clip", "keyframe": keyframe,
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": "keyframe",
-                        "keep": args.keep, "precision": precision},
+                        "keep": args.keep, "precision": precision,
+                        "pose_refinement": pose_refinement_used(model, args.refine_poses)},
             "metrics": metrics,
             "seconds": round(seconds, 2),
             **result,

@@ -59,6 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ... (default: cpu)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
+                   help="refine the poses by direct photometric alignment through the final depth "
+                        "(default: the model's setting, on for the shipped models)")
     p.add_argument("--compile", action="store_true",
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--no-report", action="store_true", help="write metrics.json only")
@@ -137,7 +140,7 @@ def _trajectories(model, dataset, out: Path, args) -> None:
     for s in range(len(dataset.sequences)):
         seq = dataset.sequence_frames(s, max_frames=args.trajectory_frames)
         poses = sequence_trajectory(model, seq["images"], seq["intrinsics"], iterations=args.iterations,
-                                    precision=args.precision)
+                                    precision=args.precision, refine_poses=args.refine_poses)
         rows[seq["name"]] = trajectory_errors(poses, seq["poses"])
     atomic_write_text(out / "trajectory.json", json.dumps({"stride": dataset.stride, "sequences": rows}, indent=1))
     headers = ["sequence", "frames", "ATE [m] (sim3)", "scale", "RPE [m]", "RPE [deg]", "identity RPE [deg]"]
@@ -202,7 +205,7 @@ def run(args) -> int:
     results = evaluate(model, dataset, protocol, out, limit=args.limit, iterations=args.iterations, device=device,
                        report=not args.no_report, samples=args.samples, progress=not args.no_progress,
                        model_info=model_description(model, str(stem)), run_info=run_info,
-                       overwrite=args.overwrite, precision=args.precision)
+                       overwrite=args.overwrite, precision=args.precision, refine_poses=args.refine_poses)
     print(main_table(results))
     if args.data == "tum-rgbd" and not args.no_trajectory:
         _trajectories(model, dataset, Path(out), args)

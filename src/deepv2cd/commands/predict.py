@@ -77,6 +77,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1, ... (default: cuda when available)")
     p.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                    help="network precision; auto: bf16 where the hardware runs it natively (default: auto)")
+    p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
+                   help="refine the poses by direct photometric alignment through the final depth "
+                        "(default: the model's setting, on for the shipped models)")
     p.add_argument("--compile", action="store_true",
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -195,7 +198,7 @@ def model_summary(model, checkpoint: str, trained: bool) -> dict:
 def run(args) -> int:
     from ..io.page import write_index
     from ..models.precision import resolve_precision
-    from ..predict import plan_windows, predict_sequence
+    from ..predict import plan_windows, pose_refinement_used, predict_sequence
     from ..utils.atomic import atomic_directory, atomic_write_text
 
     for name in ("frames", "stride", "iterations", "every", "max_frames", "batch_size"):
@@ -237,7 +240,8 @@ def run(args) -> int:
         result = predict_sequence(model, folder, folder.intrinsics, tmp, windows, folder.names, timestamps,
                                   iterations=args.iterations, mode=mode, keep=args.keep,
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
-                                  progress=not args.no_progress, precision=precision)
+                                  progress=not args.no_progress, precision=precision,
+                                  refine_poses=args.refine_poses)
         warning = range_warning(result["keyframes"], checkpoint, cfg)
         if warning:
             print(f"warning: {warning}", file=sys.stderr)
@@ -255,7 +259,8 @@ def run(args) -> int:
             "options": {"frames": frames, "keyframe": keyframe,
                         "stride": "one clip" if len(windows) == 1 else (args.stride or max(1, frames // 2)),
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": mode,
-                        "keep": args.keep, "precision": precision},
+                        "keep": args.keep, "precision": precision,
+                        "pose_refinement": pose_refinement_used(model, args.refine_poses)},
             **result,
         }
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=1))

@@ -331,7 +331,8 @@ def _check_out_dir(out_dir, overwrite: bool) -> None:
 def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLike | None = None,
              limit: int | None = None, iterations: int | None = None, device: str | torch.device = "cpu",
              report: bool = True, samples: int = 4, progress: bool = True, model_info: dict | None = None,
-             run_info: dict | None = None, overwrite: bool = False, precision: str = "auto") -> dict:
+             run_info: dict | None = None, overwrite: bool = False, precision: str = "auto",
+             refine_poses: bool | None = None) -> dict:
     """Evaluate ``model`` on ``dataset`` with ``protocol`` and write ``metrics.json`` (and a report).
 
     Args:
@@ -353,6 +354,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         overwrite: replace an existing, non-empty ``out_dir``.
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` for models whose ``predict`` takes it
             (:meth:`~deepv2cd.DeepV2cD.predict`); the precision used is written to ``metrics.json``.
+        refine_poses: pose refinement on or off (None: the model's); written as ``protocol.pose_refinement``.
 
     Returns:
         The ``metrics.json`` content: ``{"protocol", "depth", "regions", "sparsification",
@@ -387,23 +389,21 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     if hasattr(model, "eval"):
         model.eval()
 
-    import inspect
+    from ..models.precision import resolve_precision
+    from ..predict import pose_refinement_used, predict_options
 
-    takes_precision = "precision" in inspect.signature(model.predict).parameters
+    options = predict_options(model, precision, refine_poses)
+    takes_precision = "precision" in options
     if takes_precision:
-        from ..models.precision import resolve_precision
-
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
-        precision = resolve_precision(precision, device_type)
+        options["precision"] = precision = resolve_precision(precision, device_type)
     acc = _Accumulator(protocol)
     shown: list[Sample] = []
     frames, size = None, None
     for i in tqdm(range(n), desc=f"eval {protocol.name}", unit="clip", disable=not progress):
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
-        kwargs = {} if iterations is None else {"iterations": iterations}
-        if takes_precision:
-            kwargs["precision"] = precision
+        kwargs = dict(options) if iterations is None else {"iterations": iterations, **options}
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
         sample = acc.add(pred, clip)
@@ -419,6 +419,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     proto.update({
         "iterations": iterations,
         "precision": precision if takes_precision else None,
+        "pose_refinement": "photometric" if pose_refinement_used(model, refine_poses) else "none",
         "frames": frames,
         "size": list(size) if size else None,
         "limit": limit,

@@ -89,12 +89,13 @@ def trajectory_errors(estimate: np.ndarray | torch.Tensor, reference: np.ndarray
 
 def sequence_trajectory(model, frames: torch.Tensor, intrinsics: torch.Tensor, window: int | None = None,
                         stride: int | None = None, iterations: int | None = None,
-                        precision: str = "auto") -> torch.Tensor:
+                        precision: str = "auto", refine_poses: bool | None = None) -> torch.Tensor:
     """The chained world-to-camera trajectory ``[T, 4, 4]`` (world = frame 0) of ``frames`` ``[T, 3, H, W]``."""
     from ..predict import chain_trajectory, plan_windows, run_windows
 
     windows = plan_windows(len(frames), window or model.config.frames, stride)
-    results = run_windows(model, frames, intrinsics, windows, iterations=iterations, precision=precision)
+    results = run_windows(model, frames, intrinsics, windows, iterations=iterations, precision=precision,
+                          refine_poses=refine_poses)
     indices, poses = chain_trajectory((r.window, r.poses) for r in results)
     if indices != list(range(len(frames))):
         raise ValueError("the windows do not cover every frame")

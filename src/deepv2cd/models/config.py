@@ -46,6 +46,11 @@ class ModelConfig:
         depth_scale: internal unit = metres * depth_scale.
         init_depth: the constant depth (metres) that coupled inference starts from.
         iterations: motion/depth alternations of ``predict`` (the paper uses 5; DeepV2D 8).
+        photometric_refinement: in ``predict``, after the last iteration, refine the neighbours'
+            poses by direct alignment of the grey levels through the final depth
+            (:func:`deepv2cd.geometry.refine_poses_photometric`), so the poses returned explain
+            the pixels to a fraction of a pixel; the depth is unchanged. Not part of the paper's
+            method (off in its presets); the shipped driving and indoor models turn it on.
         uncertainty_head: add the DeepV2cD uncertainty head; False gives plain DeepV2D.
         sigma_scale, sigma_eps: ``sigma = s (1 - f) + eps`` in the internal unit.
         uncertainty_dim, uncertainty_layers: width and number of 3x3x3 conv layers of the head.
@@ -103,6 +108,7 @@ class ModelConfig:
     init_depth: float = 10.0
     # coupled inference
     iterations: int = 5
+    photometric_refinement: bool = False
     # uncertainty head (DeepV2cD)
     uncertainty_head: bool = True
     sigma_scale: float = 2.0

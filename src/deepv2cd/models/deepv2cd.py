@@ -5,6 +5,9 @@
         g^k = motion(I, Z^(k-1), g^(k-1))      (3 Flow-SE3 updates)
         Z^k, sigma^k, P^k = depth(I, g^k)
 
+With ``config.photometric_refinement`` (an inference option, not the paper's), ``predict`` then refines
+the last poses by direct photometric alignment through the final depth.
+
 With ``uncertainty_head=False`` the model is DeepV2D. Public inputs and :class:`Prediction` are in
 metres; the networks and :class:`ModelOutput` work in the internal unit ``metres * depth_scale``.
 """
@@ -19,7 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
-from ..geometry import resize_intrinsics
+from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
 from .config import ModelConfig
 from .depth import DepthNetwork
@@ -92,6 +95,7 @@ class DeepV2cD(nn.Module):
         pose_perturbation: torch.Tensor | None = None,
         precision: str = "fp32",
         intermediate: bool = True,
+        refinement: PhotometricRefinement | None = None,
     ) -> ModelOutput:
         """Coupled motion/depth inference returning every intermediate output (for training).
 
@@ -114,6 +118,10 @@ class DeepV2cD(nn.Module):
             intermediate: every depth head of every call and the motion residuals (training); False
                 runs only the last head of each depth call, the uncertainty head and the entropy
                 only in the last iteration and no residuals (inference reads nothing else).
+            refinement: after the last iteration, refine the neighbours' poses photometrically
+                through the final keyframe depth (:func:`refine_poses_photometric`); the refined
+                poses are appended to the last :class:`MotionOutput`'s ``poses`` (so they are
+                ``final_poses``). None: off (training).
 
         Returns:
             :class:`ModelOutput` (internal unit): ``.motion[k]`` holds the 1 + 3 pose sets,
@@ -127,10 +135,10 @@ class DeepV2cD(nn.Module):
         precision = resolve_precision(precision, images.device)
         with autocast(precision, images.device):
             return self._coupled(images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
-                                 pose_perturbation, intermediate)
+                                 pose_perturbation, intermediate, refinement)
 
     def _coupled(self, images, intrinsics, iterations, mode, depth_init, poses_init, depth_poses,
-                 pose_perturbation, intermediate=True) -> ModelOutput:
+                 pose_perturbation, intermediate=True, refinement=None) -> ModelOutput:
         B, N, _, H, W = images.shape
         global_mode = mode == "global"
         if depth_init is None:
@@ -168,7 +176,18 @@ class DeepV2cD(nn.Module):
             if not last:  # the next motion call's depth (every frame's in global mode)
                 depth = (self._all_frame_depths(images, d_poses, intrinsics, d, depth_feats) if global_mode
                          else d.depth)
+        if refinement is not None:  # the poses fitted to the pixels through the final depth
+            m.poses.append(self._refine(images, d.depth, poses, intrinsics, refinement))
         return out
+
+    @staticmethod
+    def _refine(images, depth, poses, intrinsics, refinement: PhotometricRefinement) -> torch.Tensor:
+        """Photometrically refined poses (float64 inside, outside autocast), as ``poses``' dtype."""
+        key_depth = depth[:, 0] if depth.dim() == 4 else depth
+        with torch.autocast(images.device.type, enabled=False):
+            refined, _ = refine_poses_photometric(images.float(), key_depth.detach().float(), poses.float(),
+                                                  intrinsics.float(), refinement)
+        return refined.to(poses.dtype)
 
     def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput, features) -> torch.Tensor:
         """``[B, N, H, W]``: the keyframe's depth and, for global mode, every other frame's."""
@@ -237,6 +256,7 @@ class DeepV2cD(nn.Module):
         mode: str = "keyframe",
         resize: bool = True,
         precision: str = "auto",
+        refine_poses: bool | None = None,
     ) -> Prediction:
         """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
 
@@ -257,6 +277,9 @@ class DeepV2cD(nn.Module):
             precision: ``"auto"`` (bf16 where the hardware runs it natively: CPUs with AMX or
                 AVX512-BF16, CUDA GPUs of compute capability >= 8.0; fp32 elsewhere), ``"fp32"``
                 or ``"bf16"``. The choice is ``Prediction.precision``.
+            refine_poses: refine the last poses by direct photometric alignment through the final
+                depth (:func:`deepv2cd.geometry.refine_poses_photometric`); None takes
+                ``config.photometric_refinement`` (on in the shipped driving and indoor models).
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres), ``confidence``, ``entropy``
@@ -273,6 +296,10 @@ class DeepV2cD(nn.Module):
             raise ValueError(f"iterations: expected a positive integer, got {iterations!r}")
         if mode not in ("keyframe", "global"):
             raise ValueError(f"mode: expected 'keyframe' or 'global', got {mode!r}")
+        if refine_poses is None:
+            refine_poses = self.config.photometric_refinement
+        if not isinstance(refine_poses, bool):
+            raise ValueError(f"refine_poses: expected True, False or None, got {refine_poses!r}")
 
         order = [keyframe] + [i for i in range(N) if i != keyframe]
         device = next(self.parameters()).device
@@ -290,7 +317,8 @@ class DeepV2cD(nn.Module):
         try:
             with torch.inference_mode():
                 out = self.forward(clip, K, iterations=iterations, mode=mode, precision=precision,
-                                   intermediate=False)
+                                   intermediate=False,
+                                   refinement=PhotometricRefinement() if refine_poses else None)
         finally:
             self.train(was_training)
 

@@ -1,0 +1,209 @@
+"""Direct photometric pose refinement: the neighbours' poses fitted to the keyframe's grey levels.
+
+Given the keyframe depth ``Z``, each neighbour's motion ``g_0j`` is refined so that the neighbour,
+warped into the keyframe through that depth, matches it:
+
+    E_j(xi) = sum_x rho( I_j(Psi(exp(xi) g_0j, x, Z(x))) - I_0(x) )
+
+with ``rho`` the Huber function (moving objects and occlusions pull with a bounded force), solved
+coarse to fine on an image pyramid by Levenberg-Marquardt steps on the linearisation
+
+    r(xi) ~ r + J xi,    J = [dI_j/du, dI_j/dv] J_pix(X_j),    (J^T W J + lambda diag) xi = -J^T W r
+
+(the classical direct image alignment of LSD-SLAM and DSO). A step is kept only when it lowers the
+robust cost, so the refined poses never explain the clip worse than the ones given.
+
+Why: the learned Flow-SE3 updates correct the pose network's poses by a few tenths of a pixel at
+the network's resolution; on real video the remaining misalignment is often a pixel or more (about
+half a degree at 192 pixels across a KITTI frame). The grey levels at the input resolution pin it
+down to a fraction of that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from kornia.filters import spatial_gradient
+
+from .._checks import check_intrinsics, check_shape
+from .camera import backproject, project, resize_intrinsics, transform_points
+from .se3 import se3_exp
+from .solver import point_jacobians
+from .warp import sample
+
+GREY = (0.299, 0.587, 0.114)
+
+
+@dataclass(frozen=True)
+class PhotometricRefinement:
+    """Settings of :func:`refine_poses_photometric`.
+
+    Attributes:
+        levels: pyramid levels (each half the size of the one above; the finest is the input).
+        iterations: Levenberg-Marquardt iterations per level.
+        huber: Huber threshold in grey levels (0-255): residuals above it count linearly.
+        damping: initial Levenberg-Marquardt damping (relative to the diagonal).
+        min_pixels: an edge with fewer valid pixels at a level keeps its pose there.
+    """
+
+    levels: int = 3
+    iterations: int = 8
+    huber: float = 10.0
+    damping: float = 1e-3
+    min_pixels: int = 200
+
+    def __post_init__(self) -> None:
+        if self.levels < 1 or self.iterations < 1:
+            raise ValueError(f"levels and iterations: expected >= 1, got {self.levels} and {self.iterations}")
+        if not self.huber > 0 or not self.damping > 0:
+            raise ValueError(f"huber and damping: expected > 0, got {self.huber} and {self.damping}")
+
+
+def grey(images: torch.Tensor) -> torch.Tensor:
+    """``[..., 3, H, W]`` RGB -> ``[..., H, W]`` luma (ITU-R 601 weights), in the input's range."""
+    w = images.new_tensor(GREY).view(3, 1, 1)
+    return (images * w).sum(-3)
+
+
+def _downsample_depth(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Resize ``[n, H, W]`` depth by averaging inverse depth (a far background does not swallow edges)."""
+    if tuple(depth.shape[-2:]) == size:
+        return depth
+    valid = (depth > 0).to(depth.dtype)
+    inv = torch.where(depth > 0, 1.0 / depth.clamp_min(1e-6), torch.zeros_like(depth))
+    inv = F.interpolate(inv[:, None], size=size, mode="area")[:, 0]
+    share = F.interpolate(valid[:, None], size=size, mode="area")[:, 0]
+    ok = share > 0.5
+    return torch.where(ok, share / inv.clamp_min(1e-9), torch.zeros_like(inv))
+
+
+def _residuals(I_0, I_j, grads_j, points_0, T, K, huber):
+    """Residuals, robust weights, Jacobians and costs of ``n`` edges at one level."""
+    n, H, W = I_0.shape
+    X_j = transform_points(T, points_0)
+    uv, in_front = project(X_j, K, return_valid=True)
+    stacked = torch.cat([I_j[:, None], grads_j], dim=1)  # [n, 3, H, W]: intensity, d/du, d/dv
+    samples, inside = sample(stacked, uv, return_valid=True)
+    valid = in_front & inside & (points_0[..., 2] > 0)
+    r = samples[:, 0] - I_0
+    a = r.abs()
+    w = torch.where(a <= huber, torch.ones_like(a), huber / a.clamp_min(1e-12)) * valid
+    rho = torch.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber)) * valid
+    count = valid.flatten(1).sum(1)
+    cost = rho.flatten(1).sum(1) / count.clamp_min(1)
+    return r, w, samples[:, 1:], X_j, valid, count, cost
+
+
+def _finest_cost(I_0, I_j, Z, K, T, huber):
+    """The robust cost of the starting poses at the input size."""
+    return _residuals(I_0, I_j, torch.zeros_like(I_j)[:, None].expand(-1, 2, -1, -1), backproject(Z, K), T, K,
+                      huber)[-1]
+
+
+def refine_poses_photometric(
+    images: torch.Tensor,
+    depth: torch.Tensor,
+    poses: torch.Tensor,
+    intrinsics: torch.Tensor,
+    settings: PhotometricRefinement = PhotometricRefinement(),
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Refine every neighbour's pose against the keyframe by direct photometric alignment.
+
+    The keyframe (frame 0) and its depth are held fixed; each neighbour j's motion
+    ``g_0j = g_j inv(g_0)`` is refined on its own, and the refined poses are ``g_0j' g_0``.
+
+    Args:
+        images: ``[B, N, 3, H, W]`` in [0, 255], keyframe first.
+        depth: ``[B, H, W]`` keyframe depth (any unit; the poses' translations are in the same unit).
+        poses: ``[B, N, 4, 4]`` world-to-camera poses, the starting point.
+        intrinsics: ``[B, 4]`` for the images' size.
+        settings: :class:`PhotometricRefinement`.
+
+    Returns:
+        ``(poses [B, N, 4, 4], info)``: the refined poses and, per edge ``[B, N - 1]``, the robust
+        cost at the finest level before (``cost_before``) and after (``cost_after``).
+
+    Example:
+        >>> images = torch.rand(1, 2, 3, 24, 32) * 255
+        >>> poses = torch.eye(4).expand(1, 2, 4, 4)
+        >>> out, info = refine_poses_photometric(images, torch.full((1, 24, 32), 5.0), poses,
+        ...                                      torch.tensor([[30.0, 30, 15.5, 11.5]]))
+        >>> bool((info["cost_after"] <= info["cost_before"]).all())
+        True
+    """
+    check_shape("images", images, ["B", "N", 3, "H", "W"])
+    B, N, _, H, W = images.shape
+    if N < 2:
+        raise ValueError(f"images: pose refinement needs a keyframe and at least one neighbour, got N = {N}")
+    check_shape("depth", depth, [B, H, W])
+    check_shape("poses", poses, [B, N, 4, 4])
+    check_intrinsics("intrinsics", intrinsics)
+    check_shape("intrinsics", intrinsics, [B, 4])
+
+    # float64 throughout: the normal equations sum tens of thousands of squared grey levels
+    dt = torch.float64
+    E = N - 1
+    g = grey(images.to(dt))  # [B, N, H, W]
+    I_0 = g[:, :1].expand(B, E, H, W).reshape(B * E, H, W)
+    I_j = g[:, 1:].reshape(B * E, H, W)
+    Z = depth.to(dt)[:, None].expand(B, E, H, W).reshape(B * E, H, W)
+    K = intrinsics.to(dt)[:, None].expand(B, E, 4).reshape(B * E, 4)
+    g0 = poses[:, :1].to(dt)
+    T = (poses[:, 1:].to(dt) @ torch.linalg.inv(g0)).reshape(B * E, 4, 4)
+
+    sizes = [(H, W)]
+    for _ in range(settings.levels - 1):
+        h, w = sizes[-1]
+        if min(h, w) < 16:
+            break
+        sizes.append((h // 2, w // 2))
+    eye6 = torch.eye(6, dtype=dt, device=images.device)
+    cost_before = _finest_cost(I_0, I_j, Z, K, T, settings.huber)
+    cost_after = cost_before
+    for level, size in reversed(list(enumerate(sizes))):
+        if size == (H, W):
+            I0_l, Ij_l, Z_l, K_l = I_0, I_j, Z, K
+        else:
+            I0_l = F.interpolate(I_0[:, None], size=size, mode="area")[:, 0]
+            Ij_l = F.interpolate(I_j[:, None], size=size, mode="area")[:, 0]
+            Z_l = _downsample_depth(Z, size)
+            K_l = resize_intrinsics(K, (H, W), size)
+        # central differences (I(u+1) - I(u-1)) / 2, [n, 2, h, w]: d/du then d/dv
+        grads = spatial_gradient(Ij_l[:, None], mode="diff", order=1, normalized=True)[:, 0]
+        points_0 = backproject(Z_l, K_l)
+        lam = torch.full((B * E,), settings.damping, dtype=dt, device=images.device)
+        r, w, gj, X_j, valid, count, cost = _residuals(I0_l, Ij_l, grads, points_0, T, K_l, settings.huber)
+        usable = count >= settings.min_pixels
+        for _ in range(settings.iterations):
+            ju, jv = point_jacobians(X_j.reshape(B * E, -1, 3), K_l)
+            J = gj[:, 0].reshape(B * E, -1, 1) * ju + gj[:, 1].reshape(B * E, -1, 1) * jv  # [n, P, 6]
+            Jw = J * w.reshape(B * E, -1, 1)
+            Hm = Jw.transpose(1, 2) @ J  # [n, 6, 6]
+            b = (Jw * r.reshape(B * E, -1, 1)).sum(1)  # [n, 6]
+            diag = torch.diagonal(Hm, dim1=1, dim2=2)
+            # Levenberg-Marquardt damping of the diagonal, plus a tiny ridge for textureless edges
+            ridge = 1e-9 * diag.mean(1).clamp_min(1)
+            A = Hm + lam[:, None, None] * torch.diag_embed(diag) + ridge[:, None, None] * eye6
+            xi = -torch.linalg.solve(A, b[..., None])[..., 0]
+            xi = torch.where(usable[:, None] & torch.isfinite(xi).all(1, keepdim=True), xi, torch.zeros_like(xi))
+            T_try = se3_exp(xi) @ T
+            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, K_l, settings.huber)
+            # a step is kept where it lowers the robust cost over a comparable set of pixels
+            better = (trial[-1] < cost) & (trial[-2] >= 0.5 * count) & usable
+            T = torch.where(better[:, None, None], T_try, T)
+            lam = torch.where(better, lam * 0.5, lam * 10.0).clamp(1e-6, 1e6)
+            r, w, gj, X_j, valid, count, cost = (
+                torch.where(_expand(better, a), a, b_) for a, b_ in zip(trial, (r, w, gj, X_j, valid, count, cost))
+            )
+        if level == 0:
+            cost_after = cost
+    refined = (T.reshape(B, E, 4, 4) @ g0).to(poses.dtype)
+    out = torch.cat([poses[:, :1], refined], dim=1)
+    info = {"cost_before": cost_before.reshape(B, E).float(), "cost_after": cost_after.reshape(B, E).float()}
+    return out, info
+
+
+def _expand(mask: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return mask.reshape(mask.shape[0], *([1] * (like.dim() - 1)))

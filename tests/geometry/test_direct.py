@@ -1,0 +1,95 @@
+"""Direct photometric pose refinement against known scenes: an exact rotation and a rendered clip."""
+
+import math
+
+import pytest
+import torch
+
+from deepv2cd.geometry import relative_pose, rotate_view, rotation_angle, se3_exp, so3_exp
+from deepv2cd.geometry.direct import PhotometricRefinement, grey, refine_poses_photometric
+
+
+def _texture(h: int, w: int, seed: int = 0) -> torch.Tensor:
+    """A smooth random RGB texture in [0, 255]: blurred noise, so image gradients exist at every scale."""
+    g = torch.Generator().manual_seed(seed)
+    noise = torch.rand(1, 3, h // 4, w // 4, generator=g)
+    img = torch.nn.functional.interpolate(noise, size=(h, w), mode="bicubic", align_corners=False)
+    img = img - img.amin()
+    return img / img.amax() * 255
+
+
+def test_grey_is_itu601_luma():
+    rgb = torch.tensor([255.0, 0.0, 0.0]).view(3, 1, 1), torch.tensor([0.0, 0.0, 255.0]).view(3, 1, 1)
+    assert grey(rgb[0]).item() == pytest.approx(0.299 * 255)
+    assert grey(rgb[1]).item() == pytest.approx(0.114 * 255)
+
+
+def test_pure_rotation_is_recovered_from_identity():
+    # a pure rotation moves pixels independently of depth, so any depth will do and the new view is
+    # exact (rotate_view); starting from identity the refinement must find the rotation
+    H, W, m = 96, 128, 32
+    w = torch.tensor([[0.01, -0.02, 0.005]])  # about 1.3 degrees
+    R = so3_exp(w)
+    # rendered with a margin and cropped, so no pixel of the crop comes from outside the large view
+    big = _texture(H + 2 * m, W + 2 * m, seed=1)
+    K_big = torch.tensor([[100.0, 100.0, 63.5 + m, 47.5 + m]])
+    crop = lambda x: x[..., m:m + H, m:m + W]  # noqa: E731
+    images = torch.stack([crop(big), crop(rotate_view(big, K_big, R))], dim=1)
+    K = torch.tensor([[100.0, 100.0, 63.5, 47.5]])
+    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
+    refined, info = refine_poses_photometric(images, torch.full((1, H, W), 4.0), poses, K)
+    T = refined[0, 1]
+    true = torch.eye(4)
+    true[:3, :3] = R[0]
+    err_deg = math.degrees(rotation_angle(relative_pose(true[None], T[None]))[0].item())
+    assert err_deg < 0.05, err_deg  # from 1.3 degrees
+    assert T[:3, 3].norm() < 0.02  # no translation invented
+    assert (info["cost_after"] < 0.2 * info["cost_before"]).all()
+
+
+def test_rendered_clip_poses_improve_from_a_perturbation():
+    from deepv2cd.data import SynthDrive
+
+    clip = SynthDrive(num_clips=1, frames=3, size=(64, 192), seed=3, gt="dense")[0]
+    gt = clip.poses[None]
+    delta = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                          [0.05, -0.03, 0.10, 0.006, -0.008, 0.004],
+                          [-0.04, 0.02, -0.08, -0.005, 0.007, -0.006]])
+    start = se3_exp(delta)[None] @ gt
+    refined, info = refine_poses_photometric(clip.images[None], clip.depth[None], start, clip.intrinsics[None])
+
+    def rot_err(P):  # degrees, per neighbour, of the keyframe-relative motion
+        rel = lambda X: X[0, 1:] @ torch.linalg.inv(X[0, :1])  # noqa: E731
+        return torch.rad2deg(rotation_angle(relative_pose(rel(gt), rel(P))))
+
+    before, after = rot_err(start), rot_err(refined)
+    assert (after < 0.25 * before).all(), (before, after)
+    assert (info["cost_after"] < info["cost_before"]).all()
+    # the keyframe's pose is held fixed
+    assert torch.equal(refined[0, 0], start[0, 0])
+
+
+def test_never_worse_and_identity_stays():
+    # identical frames: identity is the optimum and must not move
+    img = _texture(48, 64, seed=2)
+    images = torch.stack([img, img, img], dim=1)
+    poses = torch.eye(4).expand(1, 3, 4, 4).clone()
+    K = torch.tensor([[50.0, 50.0, 31.5, 23.5]])
+    refined, info = refine_poses_photometric(images, torch.full((1, 48, 64), 3.0), poses, K)
+    assert torch.allclose(refined, poses, atol=1e-6)
+    # unrelated frames: whatever the steps do, the cost never rises
+    images = torch.stack([img, _texture(48, 64, seed=3)], dim=1)
+    _, info = refine_poses_photometric(images, torch.full((1, 48, 64), 3.0), poses[:, :2], K)
+    assert (info["cost_after"] <= info["cost_before"] + 1e-6).all()
+
+
+def test_bad_input_is_refused_in_one_line():
+    img = torch.rand(1, 1, 3, 32, 32)
+    K = torch.tensor([[30.0, 30, 15.5, 15.5]])
+    with pytest.raises(ValueError, match="at least one neighbour"):
+        refine_poses_photometric(img, torch.ones(1, 32, 32), torch.eye(4)[None, None], K)
+    with pytest.raises(ValueError, match="depth"):
+        refine_poses_photometric(img.expand(1, 2, 3, 32, 32), torch.ones(1, 16, 32),
+                                 torch.eye(4).expand(1, 2, 4, 4), K)
+    with pytest.raises(ValueError, match="levels"):
+        PhotometricRefinement(levels=0)

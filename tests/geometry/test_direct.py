@@ -24,6 +24,41 @@ def test_grey_is_itu601_luma():
     assert grey(rgb[1]).item() == pytest.approx(0.114 * 255)
 
 
+def _rotated_pair(w, gain=1.0, offset=0.0):
+    """A keyframe and the exact view after the rotation ``exp(w)``, brightness ``gain I + offset``."""
+    H, W, m = 96, 128, 32
+    R = so3_exp(torch.tensor([w]))
+    # rendered with a margin and cropped, so no pixel of the crop comes from outside the large view
+    big = _texture(H + 2 * m, W + 2 * m, seed=1)
+    K_big = torch.tensor([[100.0, 100.0, 63.5 + m, 47.5 + m]])
+    crop = lambda x: x[..., m:m + H, m:m + W]  # noqa: E731
+    images = torch.stack([crop(big), gain * crop(rotate_view(big, K_big, R)) + offset], dim=1)
+    return images, torch.tensor([[100.0, 100.0, 63.5, 47.5]]), R[0]
+
+
+def _rotation_error_deg(T, R):
+    true = torch.eye(4)
+    true[:3, :3] = R
+    return math.degrees(rotation_angle(relative_pose(true[None], T[None]))[0].item())
+
+
+def test_a_brightness_change_is_solved_with_the_pose():
+    images, K, R = _rotated_pair([0.01, -0.02, 0.005], gain=0.8, offset=20.0)
+    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
+    depth = torch.full((1, 96, 128), 4.0)
+    on, info = refine_poses_photometric(images, depth, poses, K, PhotometricRefinement(brightness=True))
+    off, info_off = refine_poses_photometric(images, depth, poses, K)  # off by default
+    assert torch.equal(info_off["brightness"], torch.zeros(1, 1, 2))
+    err_on, err_off = _rotation_error_deg(on[0, 1], R), _rotation_error_deg(off[0, 1], R)
+    assert err_on < 0.05 and err_on < 0.5 * err_off, (err_on, err_off)
+    # I_j = 0.8 I_0 + 20: the fitted (1 + a) I_0 + b must match it over the keyframe's grey levels to
+    # about a grey level (the two bilinear resamplings of the rendered view smooth it a little, which
+    # lowers the fitted gain, as any regression on a noisy regressor)
+    a, b = info["brightness"][0, 0]
+    key = grey(images[0, 0])
+    assert ((1 + a) * key + b - (0.8 * key + 20)).abs().mean() < 1.5
+
+
 def test_pure_rotation_is_recovered_from_identity():
     # a pure rotation moves pixels independently of depth, so any depth will do and the new view is
     # exact (rotate_view); starting from identity the refinement must find the rotation

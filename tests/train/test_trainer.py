@@ -210,6 +210,19 @@ def test_a_run_stopped_early_exports_its_latest_checkpoint(tmp_path, make_config
                  "--description", "a tiny model"]) == 0
     released = DeepV2cD.from_pretrained(tmp_path / "rel").training_record
     assert released["description"] == "a tiny model" and released["steps"] == 3 and len(released["runs"]) == 2
+    # a release can turn predict's pose refinement on: same weights and record, the one setting changed
+    assert main(["train", "--out", str(tmp_path / "follow"), "--release", str(tmp_path / "rel_refine"),
+                 "--refine-poses"]) == 0
+    a, b = DeepV2cD.from_pretrained(tmp_path / "rel"), DeepV2cD.from_pretrained(tmp_path / "rel_refine")
+    assert b.config == a.config.replace(photometric_refinement=True) and not a.config.photometric_refinement
+    assert all(torch.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
+    assert b.training_record["steps"] == 3
+    # and such a released (refining, calibrated) model starts a new run: inference settings may differ
+    calibrated = DeepV2cD(b.config.replace(sigma_calibration=0.5))
+    calibrated.load_state_dict(b.state_dict())
+    calibrated.save(tmp_path / "calibrated")
+    Trainer(load_config(make_config([{**JOINT, "steps": 1}], init=str(tmp_path / "calibrated"))),
+            tmp_path / "from_calibrated", show_progress=False)
     assert main(["train", "--out", str(tmp_path / "run"), "--release", str(tmp_path / "rel2")]) == 2
     other = load_config(make_config([{**JOINT, "steps": 1}], init=str(path), model={"frames": 4}))
     with pytest.raises(ValueError, match="another model configuration.*differs in frames"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import shlex
 import sys
 
@@ -36,6 +37,9 @@ def add_arguments(parser) -> None:
                         help="write the finished model of the run in --out to PATH with a record listing every "
                              "run it descends from (init chains), their commands, steps and validation, and exit")
     parser.add_argument("--description", default="", help="with --release: one sentence on what the model is")
+    parser.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
+                        help="with --release: turn the photometric pose refinement of predict on (or off) in the "
+                             "released model (default: as the run's model config)")
 
 
 def run(args) -> int:
@@ -62,6 +66,10 @@ def run(args) -> int:
             raise FileNotFoundError(f"{source}.safetensors: the run in {args.out} has not finished "
                                     "(use --export-latest for a stopped run)")
         model = DeepV2cD.from_pretrained(str(source))
+        if args.refine_poses is not None:  # an inference setting: the weights are the run's
+            released = DeepV2cD(model.config.replace(photometric_refinement=args.refine_poses))
+            released.load_state_dict(model.state_dict())
+            released.training_record, model = model.training_record, released
         model.save(args.release, record=release_record(model.training_record, args.description))
         print(f"{source} released as {args.release}.safetensors (+ .json)")
         return 0

@@ -53,6 +53,10 @@ class ModelConfig:
             method (off in its presets); the shipped driving and indoor models turn it on.
         uncertainty_head: add the DeepV2cD uncertainty head; False gives plain DeepV2D.
         sigma_scale, sigma_eps: ``sigma = s (1 - f) + eps`` in the internal unit.
+        sigma_calibration: a factor on the sigma ``predict`` returns, fitted after training on
+            held-out clips by ``deepv2cd calibrate`` so that sigma is the scale of a calibrated
+            Laplace distribution of the depth error (its median right); 1 = as trained. Training
+            and the losses never see it.
         uncertainty_dim, uncertainty_layers: width and number of 3x3x3 conv layers of the head.
         depth_stem_dim, depth_stem_blocks: depth encoder at 1/2 resolution (7x7 conv, residual blocks).
         depth_encoder_dim, depth_encoder_blocks: residual blocks at 1/4 (the first one strided).
@@ -113,6 +117,7 @@ class ModelConfig:
     uncertainty_head: bool = True
     sigma_scale: float = 2.0
     sigma_eps: float = 0.25
+    sigma_calibration: float = 1.0
     uncertainty_dim: int = 32
     uncertainty_layers: int = 4
     # depth network
@@ -201,6 +206,7 @@ class ModelConfig:
         need(self.init_depth > 0, f"init_depth: expected > 0, got {self.init_depth}")
         need(self.sigma_scale > 0 and self.sigma_eps > 0,
              f"sigma_scale, sigma_eps: expected > 0, got {self.sigma_scale}, {self.sigma_eps}")
+        need(self.sigma_calibration > 0, f"sigma_calibration: expected > 0, got {self.sigma_calibration}")
         need(self.uncertainty_layers >= 2, f"uncertainty_layers: expected >= 2, got {self.uncertainty_layers}")
         need(self.depth_norm in NORMS, f"depth_norm: expected one of {NORMS}, got {self.depth_norm!r}")
         need(self.motion_norm in NORMS, f"motion_norm: expected one of {NORMS}, got {self.motion_norm!r}")

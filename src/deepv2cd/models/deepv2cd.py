@@ -282,9 +282,9 @@ class DeepV2cD(nn.Module):
                 ``config.photometric_refinement`` (on in the shipped driving and indoor models).
 
         Returns:
-            :class:`Prediction`: ``depth``, ``sigma`` (metres), ``confidence``, ``entropy``
-            ``[B, H, W]`` and ``poses [B, N, 4, 4]`` (world-to-camera, metres, caller's frame order,
-            keyframe identity).
+            :class:`Prediction`: ``depth``, ``sigma`` (metres, times ``config.sigma_calibration``),
+            ``confidence``, ``entropy`` ``[B, H, W]`` and ``poses [B, N, 4, 4]`` (world-to-camera,
+            metres, caller's frame order, keyframe identity).
         """
         clip = as_clip_images(images)
         B, N, _, H, W = clip.shape
@@ -336,7 +336,7 @@ class DeepV2cD(nn.Module):
         sigma = back(d.sigma)
         return Prediction(
             depth=back(d.depth / scale),
-            sigma=None if sigma is None else sigma / scale,
+            sigma=None if sigma is None else sigma * (self.config.sigma_calibration / scale),
             confidence=back(d.confidence),
             entropy=back(d.entropy),
             poses=poses,

@@ -145,8 +145,8 @@ class Prediction:
 
     Attributes:
         depth: ``[B, H, W]`` keyframe depth in metres.
-        sigma: ``[B, H, W]`` learned uncertainty in metres, in ``[eps, s + eps] / depth_scale``
-            (None when the model has no uncertainty head).
+        sigma: ``[B, H, W]`` learned uncertainty in metres, in ``c [eps, s + eps] / depth_scale``
+            with ``c = config.sigma_calibration`` (None when the model has no uncertainty head).
         confidence: ``[B, H, W]`` f in [0, 1] (None without the head).
         entropy: ``[B, H, W]`` entropy (nats) of the depth probability volume, in [0, log D].
         poses: ``[B, N, 4, 4]`` world-to-camera poses in metres, for the frames in the caller's

@@ -93,8 +93,10 @@ def prepare_out_dir(out: Path, config: TrainConfig, resume: bool) -> None:
             raise ValueError(f"--out {out}: folder exists and is not empty; choose another --out")
 
 
-# model settings a run may change from its ``init`` checkpoint: none of them shapes a weight
-INIT_MAY_DIFFER = ("height", "width", "min_depth", "max_depth", "depth_scale", "init_depth", "iterations")
+# model settings a run may change from its ``init`` checkpoint: none of them shapes a weight (the
+# last two are inference settings of released models; a new run starts without the calibration)
+INIT_MAY_DIFFER = ("height", "width", "min_depth", "max_depth", "depth_scale", "init_depth", "iterations",
+                   "photometric_refinement", "sigma_calibration")
 
 
 class Trainer:

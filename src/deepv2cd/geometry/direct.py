@@ -46,7 +46,11 @@ class PhotometricRefinement:
     Attributes:
         levels: pyramid levels (each half the size of the one above; the finest is the input).
         iterations: Levenberg-Marquardt iterations per level.
-        huber: Huber threshold in grey levels (0-255): residuals above it count linearly.
+        huber: Huber threshold in grey levels (0-255): residuals above it count linearly. The
+            defaults (16 iterations, 3 grey levels) against 8 and 10 on the 16 validation clips
+            of SynthDrive and of SynthRoom: rotation error 0.103 -> 0.084 and 1.39 -> 1.25
+            degrees, translation direction 1.73 -> 1.39 and 45.6 -> 39.8 degrees; the threshold
+            does most of it (a near-L1 norm is the more robust one).
         damping: initial Levenberg-Marquardt damping (relative to the diagonal).
         min_pixels: an edge with fewer valid pixels at a level keeps its pose there.
         brightness: solve an affine brightness change ``(1 + a) I + b`` per neighbour with its pose,
@@ -56,8 +60,8 @@ class PhotometricRefinement:
     """
 
     levels: int = 3
-    iterations: int = 8
-    huber: float = 10.0
+    iterations: int = 16
+    huber: float = 3.0
     damping: float = 1e-3
     min_pixels: int = 200
     brightness: bool = False

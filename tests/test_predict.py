@@ -404,6 +404,27 @@ def test_shipped_model_drives_along_the_optical_axis_on_kitti(clip):
     assert all(m["rotation_deg"] < 10.0 for m in motion), motion
 
 
+@pytest.mark.skipif(not HAVE_SHIPPED, reason=f"shipped checkpoint {SHIPPED}.safetensors not trained yet")
+@pytest.mark.skipif(SynthDrive is None, reason="deepv2cd.data.synthdrive.SynthDrive is not available")
+def test_shipped_pose_refinement_brings_the_poses_closer_to_the_truth():
+    """On rendered clips with known poses the shipped model's refined poses are nearer the truth."""
+    from deepv2cd.geometry import relative_pose, rotation_angle
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(SHIPPED)
+    assert model.config.photometric_refinement  # shipped with it on
+    errors = {True: [], False: []}
+    for clip in SynthDrive.split("val", frames=5, size=(model.config.height, model.config.width)):
+        for refine in (True, False):
+            pred = model.predict(clip.images, clip.intrinsics, refine_poses=refine, precision="fp32")
+            rel = lambda g: g[1:] @ se3_inverse(g[:1])  # noqa: E731
+            errors[refine].append(rotation_angle(relative_pose(rel(clip.poses), rel(pred.poses[0]))))
+        if len(errors[True]) == 4:
+            break
+    on, off = torch.cat(errors[True]).mean(), torch.cat(errors[False]).mean()
+    assert on < 0.6 * off, (on, off)
+
+
 @pytest.mark.skipif(SynthDrive is None, reason="deepv2cd.data.synthdrive.SynthDrive is not available")
 def test_synthdrive_pose_file_and_point_cloud(tmp_path, tiny_checkpoint):
     from deepv2cd.models import DeepV2cD

@@ -18,8 +18,8 @@ frames worse at the input size than the pose given keeps the pose given.
 
 Why: the learned Flow-SE3 updates correct the pose network's poses by a few tenths of a pixel at
 the network's resolution; on real video the remaining misalignment is often a pixel or more (about
-half a degree at 192 pixels across a KITTI frame). The grey levels at the input resolution pin it
-down to a fraction of that.
+half a degree at 192 pixels across a KITTI frame). The grey levels themselves pin it down to a
+fraction of that (``predict`` aligns the frames at the network's size).
 """
 
 from __future__ import annotations

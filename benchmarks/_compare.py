@@ -18,12 +18,7 @@ def load_model(path: str, refine_poses: bool | None = None):
     from deepv2cd.models import DeepV2cD
 
     model = DeepV2cD.from_pretrained(path).eval()
-    if refine_poses is None or refine_poses == model.config.photometric_refinement:
-        return model
-    other = DeepV2cD(model.config.replace(photometric_refinement=refine_poses))
-    other.load_state_dict(model.state_dict())
-    other.training_record = model.training_record
-    return other.eval()
+    return model if refine_poses is None else model.with_settings(photometric_refinement=refine_poses)
 
 
 def add_refine_option(parser) -> None:

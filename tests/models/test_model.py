@@ -221,6 +221,17 @@ def test_predict_refines_as_the_config_says(model):
     assert not torch.allclose(a.poses, d.poses)
 
 
+def test_with_settings_changes_only_inference_settings(model):
+    other = model.with_settings(photometric_refinement=True, sigma_calibration=0.5)
+    assert other.config == model.config.replace(photometric_refinement=True, sigma_calibration=0.5)
+    assert all(torch.equal(v, other.state_dict()[k]) for k, v in model.state_dict().items())
+    images = _images(2)
+    a, b = model.predict(images, K_TINY, iterations=1), other.predict(images, K_TINY, iterations=1, refine_poses=False)
+    assert torch.allclose(b.sigma, 0.5 * a.sigma) and torch.equal(a.depth, b.depth)
+    with pytest.raises(ValueError, match="width shape the networks"):
+        model.with_settings(width=128)
+
+
 def test_forward_rejects_sizes_it_cannot_divide(model):
     with pytest.raises(ValueError, match="multiples of 32"):
         model(torch.rand(1, 2, 3, 48, 64), torch.tensor([K_TINY]))

@@ -76,8 +76,7 @@ def run(args) -> int:
     if not factor or not factor > 0:
         raise ValueError(f"--data {args.data}: no pixel with ground truth and sigma to fit a calibration on")
     new_factor = cfg.sigma_calibration * factor
-    calibrated = DeepV2cD(cfg.replace(sigma_calibration=new_factor))
-    calibrated.load_state_dict(model.state_dict())
+    calibrated = model.with_settings(sigma_calibration=new_factor)
     record = dict(model.training_record or {})
     record["sigma_calibration"] = {
         "factor": new_factor, "fitted_factor": factor, "previous_factor": cfg.sigma_calibration,

@@ -67,9 +67,7 @@ def run(args) -> int:
                                     "(use --export-latest for a stopped run)")
         model = DeepV2cD.from_pretrained(str(source))
         if args.refine_poses is not None:  # an inference setting: the weights are the run's
-            released = DeepV2cD(model.config.replace(photometric_refinement=args.refine_poses))
-            released.load_state_dict(model.state_dict())
-            released.training_record, model = model.training_record, released
+            model = model.with_settings(photometric_refinement=args.refine_poses)
         model.save(args.release, record=release_record(model.training_record, args.description))
         print(f"{source} released as {args.release}.safetensors (+ .json)")
         return 0

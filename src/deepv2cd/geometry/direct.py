@@ -28,15 +28,14 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+from kornia.color import rgb_to_grayscale
 from kornia.filters import spatial_gradient
 
 from .._checks import check_intrinsics, check_shape
 from .camera import backproject, project, resize_intrinsics, transform_points
-from .se3 import se3_exp
+from .se3 import se3_exp, se3_inverse
 from .solver import point_jacobians
 from .warp import sample
-
-GREY = (0.299, 0.587, 0.114)
 
 
 @dataclass(frozen=True)
@@ -74,9 +73,8 @@ class PhotometricRefinement:
 
 
 def grey(images: torch.Tensor) -> torch.Tensor:
-    """``[..., 3, H, W]`` RGB -> ``[..., H, W]`` luma (ITU-R 601 weights), in the input's range."""
-    w = images.new_tensor(GREY).view(3, 1, 1)
-    return (images * w).sum(-3)
+    """``[..., 3, H, W]`` RGB -> ``[..., H, W]`` luma (kornia's ITU-R 601 weights), in the input's range."""
+    return rgb_to_grayscale(images)[..., 0, :, :]
 
 
 def _downsample_depth(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -167,7 +165,7 @@ def refine_poses_photometric(
     Z = depth.to(dt)[:, None].expand(B, E, H, W).reshape(B * E, H, W)
     K = intrinsics.to(dt)[:, None].expand(B, E, 4).reshape(B * E, 4)
     g0 = poses[:, :1].to(dt)
-    T = (poses[:, 1:].to(dt) @ torch.linalg.inv(g0)).reshape(B * E, 4, 4)
+    T = (poses[:, 1:].to(dt) @ se3_inverse(g0)).reshape(B * E, 4, 4)
 
     sizes = [(H, W)]
     for _ in range(settings.levels - 1):

@@ -27,6 +27,10 @@ NORMS = ("batch", "batch-shift", "group", "none")
 VOLUME_MODES = ("avg", "concat")
 
 
+# ModelConfig fields that only change what ``predict`` does with the networks' outputs
+INFERENCE_SETTINGS = ("photometric_refinement", "sigma_calibration")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Architecture and inference settings (defaults: the ``paper`` preset, the paper's text).

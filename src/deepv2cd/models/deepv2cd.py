@@ -24,7 +24,7 @@ from torch import nn
 from .._checks import check_intrinsics, check_shape
 from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
-from .config import ModelConfig
+from .config import INFERENCE_SETTINGS, ModelConfig
 from .depth import DepthNetwork
 from .inputs import as_clip_images, as_intrinsics
 from .motion import FlowOverride, MotionNetwork
@@ -374,6 +374,24 @@ class DeepV2cD(nn.Module):
             The two paths.
         """
         return save_checkpoint(path, self.config, self.state_dict(), record)
+
+    def with_settings(self, **changes: Any) -> DeepV2cD:
+        """The same weights and training record under other inference settings.
+
+        Only ``INFERENCE_SETTINGS`` (``models.config``) may change (they shape no weight and no training step):
+        ``model.with_settings(photometric_refinement=False)``.
+
+        Raises:
+            ValueError: a setting that is not an inference setting.
+        """
+        other_keys = sorted(set(changes) - set(INFERENCE_SETTINGS))
+        if other_keys:
+            raise ValueError(f"with_settings: {', '.join(other_keys)} shape the networks; only "
+                             f"{', '.join(INFERENCE_SETTINGS)} may change")
+        other = DeepV2cD(self.config.replace(**changes)).to(next(self.parameters()).device)
+        other.load_state_dict(self.state_dict())
+        other.training_record = self.training_record
+        return other.train(self.training)
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> DeepV2cD:

@@ -27,6 +27,7 @@ from torch.utils.data import ConcatDataset, DataLoader, Dataset, DistributedSamp
 
 from ..data.clip import collate
 from ..data.registry import TRAINING_ONLY_OPTIONS, DataRequest, build_dataset
+from ..models.config import INFERENCE_SETTINGS
 from ..utils.atomic import atomic_write_text
 from . import distributed as D
 from .average import WeightAverage
@@ -93,10 +94,9 @@ def prepare_out_dir(out: Path, config: TrainConfig, resume: bool) -> None:
             raise ValueError(f"--out {out}: folder exists and is not empty; choose another --out")
 
 
-# model settings a run may change from its ``init`` checkpoint: none of them shapes a weight (the
-# last two are inference settings of released models; a new run starts without the calibration)
+# model settings a run may change from its ``init`` checkpoint: none of them shapes a weight
 INIT_MAY_DIFFER = ("height", "width", "min_depth", "max_depth", "depth_scale", "init_depth", "iterations",
-                   "photometric_refinement", "sigma_calibration")
+                   *INFERENCE_SETTINGS)
 
 
 class Trainer:

@@ -9,7 +9,8 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline):
   translation direction), per kind of camera motion too,
   and ATE / RPE of each 5-frame trajectory as ``evo`` computes them (similarity-aligned ATE, RPE
   over consecutive frames, after the same scale); the pose errors of 3-frame clips of the same
-  rooms; the abs rel of a constant depth for reference;
+  rooms, and of 2-frame clips (one pair, as a two-view scene); the abs rel of the depth and of a
+  constant depth for reference;
 - the indoor demo clips of ``../shared/data/real`` (NYU, ScanNet; no ground truth): the warp error
   with the predicted depth and poses over the one with identity poses, and over a constant depth.
 
@@ -42,22 +43,30 @@ def _mean(values) -> float | None:
 
 
 def pose_block(model, dataset) -> dict:
-    """Pose errors per kind of motion and ATE / RPE (evo) of every clip's trajectory."""
+    """Pose errors per kind of motion, ATE / RPE (evo) of every clip's trajectory (3 frames or more),
+    and the abs rel of the predicted and of a constant depth (both median-scaled, 0.2-10 m)."""
     from deepv2cd.eval.poses import pose_errors
     from deepv2cd.eval.trajectory import trajectory_errors
 
     per_motion: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    constant = []
+    constant, abs_rel = [], []
     for i in range(len(dataset)):
         clip = dataset[i]
         pred = model.predict(clip.images, clip.intrinsics, keyframe=0)
         # the reference a depth map must beat: one constant depth (after median scaling: the median)
         gt = clip.depth[(clip.depth > 0.2) & (clip.depth < 10.0)]
         constant.append(float(((gt.median() - gt).abs() / gt).mean()))
+        mask = (clip.depth > 0.2) & (clip.depth < 10.0)
+        depth = pred.depth[0][mask].double()
+        depth = (depth * gt.median() / depth.median()).clamp(0.2, 10.0)
+        abs_rel.append(float(((depth - gt).abs() / gt).mean()))
         e = pose_errors(pred.poses[0], clip.poses)
         motion = clip.meta["motion"]
         for key in ("rot_deg", "identity_rot_deg", "trans_dir_deg"):
             per_motion[motion][key] += e[key].flatten().tolist()
+        per_motion[motion]["count"].append(1)
+        if len(clip.poses) < 3:  # a pair has no trajectory to align
+            continue
         order = np.argsort(clip.meta["frame_ids"])  # back to temporal order for the trajectory
         traj = trajectory_errors(pred.poses[0][order].double(), clip.poses[order].double())
         for key in ("ate_m", "rpe_m", "rpe_deg", "identity_rpe_deg"):
@@ -65,9 +74,10 @@ def pose_block(model, dataset) -> dict:
     keys = ("rot_deg", "identity_rot_deg", "trans_dir_deg", "ate_m", "rpe_m", "rpe_deg", "identity_rpe_deg")
     out = {"all": {k: _mean([v for m in per_motion.values() for v in m[k]]) for k in keys}}
     out["all"]["constant_depth_abs_rel"] = _mean(constant)
+    out["all"]["abs_rel"] = _mean(abs_rel)
     for motion, values in sorted(per_motion.items()):
         out[motion] = {k: _mean(values[k]) for k in keys}
-        out[motion]["clips"] = len(values["ate_m"])
+        out[motion]["clips"] = len(values["count"])
     return out
 
 
@@ -96,6 +106,9 @@ def evaluate_checkpoint(path: str, clips: int, refine_poses: bool | None = None)
         # 3-frame clips of the same rooms, as hand-held benchmarks cut them
         three = build_dataset(DataRequest(name="synthroom", split="test", frames=3, size=size, limit=clips))
         row["synthroom_poses_3"] = pose_block(model, three)
+        # two views, as a two-view scene is evaluated: one pair, the depth from it alone
+        two = build_dataset(DataRequest(name="synthroom", split="test", frames=2, size=size, limit=clips))
+        row["synthroom_poses_2"] = pose_block(model, two)
     row["demo_clips"] = {name: demo_clip(model, REAL / name) for name in INDOOR_CLIPS if (REAL / name).is_dir()}
     return row
 
@@ -126,6 +139,17 @@ def markdown(rows: dict) -> str:
             f"{_f(p['trans_dir_deg'], 1)} | {_f(p3['rot_deg'], 2)} ({_f(p3['identity_rot_deg'], 2)}) / "
             f"{_f(p3['trans_dir_deg'], 1)} | {_f(p['ate_m'], 4)} | {_f(p['rpe_m'], 4)} / {_f(p['rpe_deg'], 2)} | "
             f"{cells[0]} | {cells[1]} |")
+    lines += ["", "Short clips of the same rooms: depth abs rel (a constant depth's) / rotation error ° "
+              "(identity's) / translation direction °:", "",
+              "| model | 3 frames | 2 frames |", "|---|---|---|"]
+    for name, r in rows.items():
+        cells = []
+        for key in ("synthroom_poses_3", "synthroom_poses_2"):
+            a = r.get(key, {}).get("all")
+            cells.append("-" if a is None else f"{_f(a.get('abs_rel'))} ({_f(a['constant_depth_abs_rel'])}) / "
+                                               f"{_f(a['rot_deg'], 2)} ({_f(a['identity_rot_deg'], 2)}) / "
+                                               f"{_f(a['trans_dir_deg'], 1)}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "Poses per kind of camera motion (rotation error ° (identity) / translation direction ° / "
               "ATE m):", "", "| model | " + " | ".join(_MOTIONS) + " |", "|---|" + "---|" * len(_MOTIONS)]
     for name, r in rows.items():

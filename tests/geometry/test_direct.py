@@ -46,8 +46,8 @@ def test_a_brightness_change_is_solved_with_the_pose():
     images, K, R = _rotated_pair([0.01, -0.02, 0.005], gain=0.8, offset=20.0)
     poses = torch.eye(4).expand(1, 2, 4, 4).clone()
     depth = torch.full((1, 96, 128), 4.0)
-    on, info = refine_poses_photometric(images, depth, poses, K, PhotometricRefinement(brightness=True))
-    off, info_off = refine_poses_photometric(images, depth, poses, K)  # off by default
+    on, info = refine_poses_photometric(images, depth, poses, K, PhotometricRefinement(brightness_prior=None))
+    off, info_off = refine_poses_photometric(images, depth, poses, K, PhotometricRefinement(brightness=False))
     assert torch.equal(info_off["brightness"], torch.zeros(1, 1, 2))
     err_on, err_off = _rotation_error_deg(on[0, 1], R), _rotation_error_deg(off[0, 1], R)
     assert err_on < 0.05 and err_on < 0.5 * err_off, (err_on, err_off)
@@ -57,6 +57,22 @@ def test_a_brightness_change_is_solved_with_the_pose():
     a, b = info["brightness"][0, 0]
     key = grey(images[0, 0])
     assert ((1 + a) * key + b - (0.8 * key + 20)).abs().mean() < 1.5
+
+
+def test_the_brightness_prior_holds_a_and_b_to_their_scale():
+    # the same pair under the default prior (0.1, 10) and a prior 100x tighter: the gain and offset
+    # found shrink towards zero as the prior tightens, and the default's stay near the truth
+    images, K, R = _rotated_pair([0.01, -0.02, 0.005], gain=0.9, offset=10.0)
+    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
+    depth = torch.full((1, 96, 128), 4.0)
+    _, loose = refine_poses_photometric(images, depth, poses, K)  # the default: brightness on
+    _, tight = refine_poses_photometric(images, depth, poses, K, PhotometricRefinement(brightness_prior=(1e-3, 0.1)))
+    a, b = loose["brightness"][0, 0]
+    key = grey(images[0, 0])
+    assert ((1 + a) * key + b - (0.9 * key + 10)).abs().mean() < 1.5
+    assert tight["brightness"][0, 0].abs().max() < 0.1 * loose["brightness"][0, 0].abs().max()
+    with pytest.raises(ValueError, match="brightness_prior"):
+        PhotometricRefinement(brightness_prior=(0.1, 0.0))
 
 
 def test_pure_rotation_is_recovered_from_identity():
@@ -102,6 +118,34 @@ def test_rendered_clip_poses_improve_from_a_perturbation():
     assert (info["cost_after"] < info["cost_before"]).all()
     # the keyframe's pose is held fixed
     assert torch.equal(refined[0, 0], start[0, 0])
+
+
+def test_an_exposure_change_between_frames_does_not_pull_the_pose():
+    # a rendered clip whose neighbours were exposed 8 % brighter and 8 % darker than the keyframe
+    # (a camera's auto exposure): with the brightness model the perturbed poses are recovered as in
+    # the fixed-exposure test above; without it they are not
+    from deepv2cd.data import SynthDrive
+
+    clip = SynthDrive(num_clips=1, frames=3, size=(64, 192), seed=3, gt="dense")[0]
+    images = (clip.images * torch.tensor([1.0, 1.08, 0.92]).view(3, 1, 1, 1)).clamp(0, 255)[None]
+    gt = clip.poses[None]
+    delta = torch.tensor([[0.0] * 6, [0.05, -0.03, 0.10, 0.006, -0.008, 0.004],
+                          [-0.04, 0.02, -0.08, -0.005, 0.007, -0.006]])
+    start = se3_exp(delta)[None] @ gt
+
+    def rot_err(P):
+        rel = lambda X: X[0, 1:] @ torch.linalg.inv(X[0, :1])  # noqa: E731
+        return torch.rad2deg(rotation_angle(relative_pose(rel(gt), rel(P))))
+
+    on, info = refine_poses_photometric(images, clip.depth[None], start, clip.intrinsics[None])
+    off, _ = refine_poses_photometric(images, clip.depth[None], start, clip.intrinsics[None],
+                                      PhotometricRefinement(brightness=False))
+    before, err_on, err_off = rot_err(start), rot_err(on), rot_err(off)
+    assert (err_on < 0.25 * before).all(), (before, err_on)
+    assert err_on.mean() < 0.5 * err_off.mean(), (err_on, err_off)
+    # the gains found: 1 + a near 1.08 and 0.92 (the offsets b take up the clipped highlights)
+    gain = 1 + info["brightness"][0, :, 0]
+    assert torch.allclose(gain, torch.tensor([1.08, 0.92]), atol=0.03), gain
 
 
 def test_never_worse_and_identity_stays():

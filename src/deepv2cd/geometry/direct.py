@@ -10,11 +10,12 @@ coarse to fine on an image pyramid by Levenberg-Marquardt steps on the linearisa
 
     r(xi) ~ r + J xi,    J = [dI_j/du, dI_j/dv] J_pix(X_j),    (J^T W J + lambda diag) xi = -J^T W r
 
-(the classical direct image alignment of LSD-SLAM and DSO). With ``brightness`` on, each neighbour
-also gets an affine brightness change, ``r = I_j(...) - (1 + a) I_0 - b`` with ``a, b`` solved with
-the pose (DSO's exposure model, for cameras that adjust their exposure from frame to frame). A
-step is kept only when it lowers the robust cost, and a neighbour whose refined pose explains the
-frames worse at the input size than the pose given keeps the pose given.
+(the classical direct image alignment of LSD-SLAM and DSO). Each neighbour also gets an affine
+brightness change, ``r = I_j(...) - (1 + a) I_0 - b``, solved with the pose under a weak Gaussian
+prior on ``(a, b)`` (DSO's exposure model): cameras adjust their exposure from frame to frame, and
+an unmodelled change of a few per cent pulls the pose. A step is kept only when it lowers the
+robust cost, and a neighbour whose refined pose explains the frames worse at the input size than
+the pose given keeps the pose given.
 
 Why: the learned Flow-SE3 updates correct the pose network's poses by a few tenths of a pixel at
 the network's resolution; on real video the remaining misalignment is often a pixel or more (about
@@ -52,10 +53,16 @@ class PhotometricRefinement:
             does most of it (a near-L1 norm is the more robust one).
         damping: initial Levenberg-Marquardt damping (relative to the diagonal).
         min_pixels: an edge with fewer valid pixels at a level keeps its pose there.
-        brightness: solve an affine brightness change ``(1 + a) I + b`` per neighbour with its pose,
-            for video whose exposure changes between frames. Off by default: where the exposure is
-            fixed the two extra unknowns trade against the pose (on SynthDrive's test clips the
-            rotation error rose from 0.13 to 0.19 degrees with it).
+        brightness: solve an affine brightness change ``(1 + a) I + b`` of each neighbour against
+            the keyframe with its pose. Real video's auto exposure changes between frames; with the
+            neighbours' levels scaled by up to +-8 % (`benchmarks/pose_exposure.py`, 16 validation
+            clips) the rotation error without it grows from 0.084 to 0.121 degrees on SynthDrive
+            and from 1.25 to 3.52 on SynthRoom (worse than no refinement, 2.34); with it, 0.083
+            and 1.35.
+        brightness_prior: standard deviations ``(of a, of b in grey levels)`` of a Gaussian prior
+            that keeps ``(a, b)`` near zero unless the pixels ask for more (``None``: no prior).
+            Without it the two unknowns absorb residuals of a poor depth where the exposure is
+            fixed (SynthRoom's rotation error 1.25 -> 1.34 degrees); with (0.1, 10) it stays 1.25.
     """
 
     levels: int = 3
@@ -63,13 +70,18 @@ class PhotometricRefinement:
     huber: float = 3.0
     damping: float = 1e-3
     min_pixels: int = 200
-    brightness: bool = False
+    brightness: bool = True
+    brightness_prior: tuple[float, float] | None = (0.1, 10.0)
 
     def __post_init__(self) -> None:
         if self.levels < 1 or self.iterations < 1:
             raise ValueError(f"levels and iterations: expected >= 1, got {self.levels} and {self.iterations}")
         if not self.huber > 0 or not self.damping > 0:
             raise ValueError(f"huber and damping: expected > 0, got {self.huber} and {self.damping}")
+        if self.brightness_prior is not None and not (
+                len(self.brightness_prior) == 2 and all(v > 0 for v in self.brightness_prior)):
+            raise ValueError(f"brightness_prior: expected None or two standard deviations > 0, "
+                             f"got {self.brightness_prior}")
 
 
 def grey(images: torch.Tensor) -> torch.Tensor:
@@ -89,7 +101,14 @@ def _downsample_depth(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tenso
     return torch.where(ok, share / inv.clamp_min(1e-9), torch.zeros_like(inv))
 
 
-def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber):
+def _prior_cost(ab, prior):
+    """The brightness prior's share of the per-pixel cost, ``0.5 ((a / s_a)^2 + (b / s_b)^2)``."""
+    if prior is None:
+        return torch.zeros_like(ab[:, 0])
+    return 0.5 * ((ab[:, 0] / prior[0]) ** 2 + (ab[:, 1] / prior[1]) ** 2)
+
+
+def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None):
     """Residuals, robust weights, sampled gradients, points and costs of ``n`` edges at one level.
 
     ``ab [n, 2]`` is each edge's brightness change: the keyframe's grey level ``I`` is compared as
@@ -105,14 +124,14 @@ def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber):
     w = torch.where(a <= huber, torch.ones_like(a), huber / a.clamp_min(1e-12)) * valid
     rho = torch.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber)) * valid
     count = valid.flatten(1).sum(1)
-    cost = rho.flatten(1).sum(1) / count.clamp_min(1)
+    cost = rho.flatten(1).sum(1) / count.clamp_min(1) + _prior_cost(ab, prior)
     return r, w, samples[:, 1:], X_j, valid, count, cost
 
 
-def _finest_cost(I_0, I_j, Z, K, T, ab, huber):
+def _finest_cost(I_0, I_j, Z, K, T, ab, huber, prior=None):
     """The robust cost at the input size."""
     no_grads = torch.zeros_like(I_j)[:, None].expand(-1, 2, -1, -1)
-    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, huber)[-1]
+    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, huber, prior)[-1]
 
 
 def refine_poses_photometric(
@@ -174,10 +193,14 @@ def refine_poses_photometric(
             break
         sizes.append((h // 2, w // 2))
     dim = 8 if settings.brightness else 6  # the pose, then the brightness change (a, b)
+    # the costs are means over pixels and the normal equations sums: the prior enters them per pixel
+    prior = settings.brightness_prior if settings.brightness else None
     eye = torch.eye(dim, dtype=dt, device=images.device)
+    if prior is not None:
+        inv_var = torch.tensor([1 / prior[0] ** 2, 1 / prior[1] ** 2], dtype=dt, device=images.device)
     T0 = T
     ab = torch.zeros(B * E, 2, dtype=dt, device=images.device)
-    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber)
+    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior)
     for size in reversed(sizes):
         if size == (H, W):
             I0_l, Ij_l, Z_l, K_l = I_0, I_j, Z, K
@@ -191,7 +214,7 @@ def refine_poses_photometric(
         points_0 = backproject(Z_l, K_l)
         key = I0_l.reshape(B * E, -1, 1)
         lam = torch.full((B * E,), settings.damping, dtype=dt, device=images.device)
-        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings.huber)
+        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings.huber, prior)
         usable = current[5] >= settings.min_pixels
         for _ in range(settings.iterations):
             r, w, gj, X_j, _, count, cost = current
@@ -202,6 +225,9 @@ def refine_poses_photometric(
             Jw = J * w.reshape(B * E, -1, 1)
             Hm = Jw.transpose(1, 2) @ J  # [n, dim, dim]
             rhs = (Jw * r.reshape(B * E, -1, 1)).sum(1)  # [n, dim]
+            if prior is not None:  # the prior's Gauss-Newton terms
+                Hm = Hm + torch.diag_embed(F.pad(count[:, None] * inv_var, (6, 0)))
+                rhs = rhs + F.pad(count[:, None] * ab * inv_var, (6, 0))
             diag = torch.diagonal(Hm, dim1=1, dim2=2)
             # Levenberg-Marquardt damping of the diagonal, plus a tiny ridge for textureless edges
             ridge = 1e-9 * diag.mean(1).clamp_min(1)
@@ -211,7 +237,7 @@ def refine_poses_photometric(
                                torch.zeros_like(step))
             T_try = se3_exp(step[:, :6]) @ T
             ab_try = ab + step[:, 6:] if settings.brightness else ab
-            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings.huber)
+            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings.huber, prior)
             # a step is kept where it lowers the robust cost over a comparable set of pixels
             better = (trial[-1] < cost) & (trial[5] >= 0.5 * count) & usable
             T = torch.where(better[:, None, None], T_try, T)
@@ -220,7 +246,7 @@ def refine_poses_photometric(
             current = tuple(torch.where(_expand(better, t), t, c) for t, c in zip(trial, current))
     # the coarse levels minimise their own costs: a neighbour that ends worse off at the input
     # size than it started keeps the pose it was given
-    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber)
+    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior)
     worse = ~(cost_after <= cost_before)
     T = torch.where(worse[:, None, None], T0, T)
     ab = torch.where(worse[:, None], torch.zeros_like(ab), ab)

@@ -1,0 +1,113 @@
+"""Pose errors when the neighbours' exposure differs from the keyframe's (a camera's auto exposure).
+
+Both synthetic data sets lock the exposure for a clip, real cameras do not. For each validation clip
+every neighbour's 8-bit levels are scaled by a gain drawn uniformly from ``[1 - s, 1 + s]``
+(clipped at 255; the keyframe keeps its own), the model predicts with its own pose refinement off,
+and from the same prediction the poses are refined with each variant of
+:class:`deepv2cd.geometry.PhotometricRefinement`:
+
+- ``network``: no refinement, the motion network's poses;
+- ``no brightness``: the alignment without the brightness model;
+- ``brightness, no prior``: the affine brightness change solved freely with the pose;
+- ``default``: the brightness change under the default prior (what the shipped models run).
+
+It prints (and writes to ``OUT.json``) the mean rotation error and translation direction error of
+the keyframe-to-neighbour pairs (``deepv2cd.eval.pose_metrics``) for each spread ``s``.
+
+    python benchmarks/pose_exposure.py --checkpoint weights/deepv2cd-indoor --data synthroom \\
+        [--split val] [--clips 16] [--spread 0 0.08 0.15] [--seed 7] [--out PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def variants() -> dict:
+    from deepv2cd.geometry import PhotometricRefinement
+
+    return {"network": None, "no brightness": PhotometricRefinement(brightness=False),
+            "brightness, no prior": PhotometricRefinement(brightness_prior=None),
+            "default": PhotometricRefinement()}
+
+
+def exposed(images: torch.Tensor, spread: float, gen: torch.Generator) -> torch.Tensor:
+    """``[N, 3, H, W]`` with every non-key frame's levels scaled by a gain in ``[1 - spread, 1 + spread]``."""
+    gains = 1 + spread * (2 * torch.rand(images.shape[0], generator=gen) - 1)
+    gains[0] = 1.0
+    return (images * gains[:, None, None, None]).clamp(0, 255)
+
+
+def run(model, dataset, spread: float, seed: int) -> dict:
+    from deepv2cd.eval.poses import pose_errors, summarize_pose_errors
+    from deepv2cd.geometry import refine_poses_photometric
+
+    gen = torch.Generator().manual_seed(seed)
+    errors: dict[str, list] = {name: [] for name in variants()}
+    for i in range(len(dataset)):
+        clip = dataset[i]
+        images = exposed(clip.images, spread, gen)[None]
+        K = clip.intrinsics[None]
+        pred = model.predict(images, K, refine_poses=False, precision="fp32")
+        for name, settings in variants().items():
+            poses = pred.poses if settings is None else refine_poses_photometric(images, pred.depth, pred.poses,
+                                                                                   K, settings)[0]
+            errors[name].append(pose_errors(poses, clip.poses[None]))
+    out = {}
+    for name, errs in errors.items():
+        s = summarize_pose_errors(errs)
+        out[name] = {"rot_deg": s["rot_deg"], "trans_dir_deg": s["trans_dir_deg"]}
+    out["identity_rot_deg"] = summarize_pose_errors(errors["network"])["identity_rot_deg"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="a checkpoint path or a shipped model's name")
+    p.add_argument("--data", choices=("synthdrive", "synthroom"), required=True)
+    p.add_argument("--split", default="val", choices=("train", "val", "test"))
+    p.add_argument("--clips", type=int, default=16)
+    p.add_argument("--spread", type=float, nargs="+", default=[0.0, 0.08, 0.15])
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--out", type=Path, default=None, help="JSON file for the numbers (default: none)")
+    args = p.parse_args(argv)
+    if any(not 0 <= s < 1 for s in args.spread):
+        raise SystemExit(f"--spread: expected values in [0, 1), got {args.spread}")
+    from deepv2cd.commands.predict import resolve_checkpoint
+    from deepv2cd.data.registry import DataRequest, build_dataset
+    from deepv2cd.models import DeepV2cD
+
+    try:
+        model = DeepV2cD.from_pretrained(resolve_checkpoint(args.checkpoint)).eval()
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(str(exc)) from None
+    cfg = model.config
+    data = build_dataset(DataRequest(name=args.data, split=args.split, frames=cfg.frames,
+                                     size=(cfg.height, cfg.width), limit=args.clips))
+    print(f"{args.checkpoint} on {args.data} {args.split}, {len(data)} clips of {cfg.frames} frames at "
+          f"{cfg.height}x{cfg.width}; neighbour gains uniform in [1 - s, 1 + s]; rotation ° / translation direction °")
+    results = {}
+    with torch.inference_mode():
+        for spread in args.spread:
+            row = results[f"{spread:g}"] = run(model, data, spread, args.seed)
+            cells = "  ".join(f"{name}: {v['rot_deg']:.3f} / {v['trans_dir_deg']:.1f}"
+                              for name, v in row.items() if isinstance(v, dict))
+            print(f"s = {spread:<5g} identity {row['identity_rot_deg']:.3f}  {cells}", flush=True)
+    if args.out is not None:
+        from deepv2cd.utils.atomic import atomic_write_text
+
+        record = {"checkpoint": args.checkpoint, "data": args.data, "split": args.split, "clips": len(data),
+                  "seed": args.seed, "spreads": results}
+        atomic_write_text(args.out, json.dumps(record, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

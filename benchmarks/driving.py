@@ -82,9 +82,10 @@ def markdown(rows: dict) -> str:
              "median scaling, (0.001, 80) m; poses against the lidar poses (`deepv2cd lidar-poses`). "
              "Demo: KITTI clips of DeepV2D's demo folder, warp error with the predicted depth and poses / with "
              "identity poses (< 1 is better), |t_z| / |t| of the neighbours.", "",
-             "| model | SD abs rel | SD AUSE σ / ent. | SD cal. err. | real abs rel | real δ1 | real AUSE σ / ent. / "
-             "rand. | real cal. err. | real rot ° (identity) | real t dir ° | demo warp / id. | demo axial |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| model | SD abs rel | SD AUSE σ / ent. | SD cal. err. | SD rot ° (identity) / t dir ° | real abs rel | "
+             "real δ1 | real AUSE σ / ent. / rand. | real cal. err. | real rot ° (identity) | real t dir ° | "
+             "demo warp / id. | demo axial |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         sd, real = r["synthdrive_test"], r.get("real_val", {})
         demo = r["demo_clips"]
@@ -92,7 +93,9 @@ def markdown(rows: dict) -> str:
         axial = " / ".join(_f(d["axial_mean"], 2) for d in demo.values()) or "-"
         lines.append(
             f"| {name} | {_f(sd['abs_rel'])} | {_f(sd.get('ause_sigma'), 4)} / {_f(sd.get('ause_entropy'), 4)} | "
-            f"{_f(sd.get('calibration_error'))} | {_f(real.get('abs_rel'))} | {_f(real.get('a1'))} | "
+            f"{_f(sd.get('calibration_error'))} | {_f(sd.get('pose_rot_deg'), 3)} "
+            f"({_f(sd.get('pose_identity_rot_deg'), 2)}) / {_f(sd.get('pose_trans_dir_deg'), 2)} | "
+            f"{_f(real.get('abs_rel'))} | {_f(real.get('a1'))} | "
             f"{_f(real.get('ause_sigma'), 4)} / {_f(real.get('ause_entropy'), 4)} / {_f(real.get('ause_random'), 4)} | "
             f"{_f(real.get('calibration_error'))} | {_f(real.get('pose_rot_deg'), 2)} "
             f"({_f(real.get('pose_identity_rot_deg'), 2)}) | {_f(real.get('pose_trans_dir_deg'), 1)} | "

@@ -45,6 +45,7 @@ def _mean(values) -> float | None:
 def pose_block(model, dataset) -> dict:
     """Pose errors per kind of motion, ATE / RPE (evo) of every clip's trajectory (3 frames or more),
     and the abs rel of the predicted and of a constant depth (both median-scaled, 0.2-10 m)."""
+    from deepv2cd.eval.metrics import depth_metrics
     from deepv2cd.eval.poses import pose_errors
     from deepv2cd.eval.trajectory import trajectory_errors
 
@@ -53,13 +54,11 @@ def pose_block(model, dataset) -> dict:
     for i in range(len(dataset)):
         clip = dataset[i]
         pred = model.predict(clip.images, clip.intrinsics, keyframe=0)
-        # the reference a depth map must beat: one constant depth (after median scaling: the median)
-        gt = clip.depth[(clip.depth > 0.2) & (clip.depth < 10.0)]
-        constant.append(float(((gt.median() - gt).abs() / gt).mean()))
-        mask = (clip.depth > 0.2) & (clip.depth < 10.0)
-        depth = pred.depth[0][mask].double()
-        depth = (depth * gt.median() / depth.median()).clamp(0.2, 10.0)
-        abs_rel.append(float(((depth - gt).abs() / gt).mean()))
+        # the depth, as eval scores it (median scaling, 0.2-10 m), and the reference a depth map
+        # must beat: one constant depth
+        gt = clip.depth
+        abs_rel.append(depth_metrics(pred.depth[0], gt, min_depth=0.2, max_depth=10.0)["abs_rel"])
+        constant.append(depth_metrics(torch.ones_like(gt), gt, min_depth=0.2, max_depth=10.0)["abs_rel"])
         e = pose_errors(pred.poses[0], clip.poses)
         motion = clip.meta["motion"]
         for key in ("rot_deg", "identity_rot_deg", "trans_dir_deg"):

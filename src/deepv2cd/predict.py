@@ -298,6 +298,15 @@ def pose_refinement_used(model, refine_poses: bool | None = None) -> bool:
     return bool(getattr(getattr(model, "config", None), "photometric_refinement", False))
 
 
+def pose_refinement_label(model, refine_poses: bool | None = None) -> str:
+    """``"none"``, ``"photometric"`` or ``"photometric, sigma-weighted"``: what ``predict`` runs."""
+    if not pose_refinement_used(model, refine_poses):
+        return "none"
+    cfg = getattr(model, "config", None)
+    weighted = getattr(cfg, "sigma_weighted_refinement", False) and getattr(cfg, "uncertainty_head", False)
+    return "photometric, sigma-weighted" if weighted else "photometric"
+
+
 def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: Sequence[Window],
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,

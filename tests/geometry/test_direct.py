@@ -172,3 +172,39 @@ def test_bad_input_is_refused_in_one_line():
                                  torch.eye(4).expand(1, 2, 4, 4), K)
     with pytest.raises(ValueError, match="levels"):
         PhotometricRefinement(levels=0)
+
+
+def test_uncertainty_weights_closed_form():
+    from deepv2cd.geometry import uncertainty_weights
+
+    u = torch.tensor([[[0.5, 1.0, 1.0, 2.0, 4.0]]])
+    expected = 1 / (1 + (u / 1.0) ** 2)  # the median is 1
+    assert torch.allclose(uncertainty_weights(u), expected)
+    assert torch.allclose(uncertainty_weights(7.0 * u), expected)  # scale-free: any unit
+    for bad in (-u, u * float("nan")):
+        with pytest.raises(ValueError, match="uncertainty"):
+            uncertainty_weights(bad)
+
+
+def test_pixel_weights_silence_a_region_that_moves_on_its_own():
+    # a pure rotation, but a third of the neighbour shows something that moved by itself (a block
+    # of the view shifted 5 pixels): weighing it out recovers the rotation; weighing every pixel
+    # alike, the block pulls the pose
+    images, K, R = _rotated_pair([0.01, -0.02, 0.005])
+    moved = images.clone()
+    moved[0, 1, :, 20:80, 10:60] = images[0, 1, :, 20:80, 15:65]
+    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
+    depth = torch.full((1, 96, 128), 4.0)
+    settings = PhotometricRefinement(brightness=False)
+    weights = torch.ones(1, 96, 128)
+    weights[0, 14:86, 4:66] = 0.0  # the block, with the margin the rotation moves it by
+    plain, _ = refine_poses_photometric(moved, depth, poses, K, settings)
+    masked, info = refine_poses_photometric(moved, depth, poses, K, settings, weights)
+    rescaled, _ = refine_poses_photometric(moved, depth, poses, K, settings, 10.0 * weights)
+    err_plain, err_masked = _rotation_error_deg(plain[0, 1], R), _rotation_error_deg(masked[0, 1], R)
+    assert err_masked < 0.02 and err_masked < 0.5 * err_plain, (err_masked, err_plain)
+    assert torch.allclose(rescaled, masked, atol=1e-6)  # only the weights' ratios count
+    with pytest.raises(ValueError, match="weights"):
+        refine_poses_photometric(moved, depth, poses, K, settings, torch.zeros(1, 96, 128))
+    with pytest.raises(ValueError, match="weights"):
+        refine_poses_photometric(moved, depth, poses, K, settings, torch.ones(1, 48, 64))

@@ -185,16 +185,18 @@ def test_bad_input_raises_one_clear_value_error(model, images, intrinsics, kwarg
         model.predict(images, intrinsics, **kwargs)
 
 
-@pytest.mark.parametrize("iterations", [1, 2])
-def test_photometric_refinement_fits_the_last_poses_through_the_final_depth(model, iterations):
+@pytest.mark.parametrize("iterations, weighted", [(1, True), (2, True), (2, False)])
+def test_photometric_refinement_fits_the_last_poses_through_the_final_depth(model, iterations, weighted):
     """The refined poses are the direct alignment of the motion network's last poses through the
-    final depth, appended as the last pose set; the depth is the unrefined run's."""
-    from deepv2cd.geometry.direct import PhotometricRefinement, refine_poses_photometric
+    final depth (its pixels weighed by the last sigma, or alike), appended as the last pose set;
+    the depth is the unrefined run's."""
+    from deepv2cd.geometry.direct import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
 
     torch.manual_seed(1)
     images = _images(3, b=1)
     K = torch.tensor([K_TINY])
     settings = PhotometricRefinement()
+    model = model.with_settings(sigma_weighted_refinement=weighted)
     with torch.no_grad():
         out = model(images, K, iterations=iterations, intermediate=False, refinement=settings)
         plain = model(images, K, iterations=iterations, intermediate=False)
@@ -202,8 +204,13 @@ def test_photometric_refinement_fits_the_last_poses_through_the_final_depth(mode
     assert len(m.poses) == len(plain.motion[-1].poses) + 1
     assert torch.allclose(m.poses[-2], plain.final_poses, atol=1e-5)
     assert torch.allclose(out.final_depth, plain.final_depth, atol=1e-5)
-    expected, info = refine_poses_photometric(images, plain.final_depth, plain.final_poses, K, settings)
+    d = plain.depth[-1]
+    weights = uncertainty_weights(d.sigma / d.depth) if weighted else None
+    expected, info = refine_poses_photometric(images, plain.final_depth, plain.final_poses, K, settings, weights)
     assert torch.allclose(out.final_poses, expected, atol=1e-5)
+    other, _ = refine_poses_photometric(images, plain.final_depth, plain.final_poses, K, settings,
+                                        None if weighted else uncertainty_weights(d.sigma / d.depth))
+    assert not torch.allclose(other, expected, atol=1e-6)  # the weights make a difference
     assert not torch.allclose(expected, plain.final_poses, atol=1e-4)
     assert (info["cost_after"] <= info["cost_before"]).all()
 

@@ -390,7 +390,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         model.eval()
 
     from ..models.precision import resolve_precision
-    from ..predict import pose_refinement_used, predict_options
+    from ..predict import pose_refinement_label, predict_options
 
     options = predict_options(model, precision, refine_poses)
     takes_precision = "precision" in options
@@ -419,7 +419,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     proto.update({
         "iterations": iterations,
         "precision": precision if takes_precision else None,
-        "pose_refinement": "photometric" if pose_refinement_used(model, refine_poses) else "none",
+        "pose_refinement": pose_refinement_label(model, refine_poses),
         "frames": frames,
         "size": list(size) if size else None,
         "limit": limit,

@@ -20,7 +20,7 @@ from .camera import (
     scale_intrinsics,
     transform_points,
 )
-from .direct import PhotometricRefinement, refine_poses_photometric
+from .direct import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
 from .se3 import (
     relative_pose,
     rotation_angle,
@@ -43,4 +43,5 @@ __all__ = [
     "relative_pose", "rotation_angle", "se3_adjoint", "se3_compose", "se3_exp", "se3_inverse", "se3_log",
     "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",
     "projection_jacobian", "sample", "warp", "PhotometricRefinement", "refine_poses_photometric",
+    "uncertainty_weights",
 ]

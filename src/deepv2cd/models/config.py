@@ -28,7 +28,7 @@ VOLUME_MODES = ("avg", "concat")
 
 
 # ModelConfig fields that only change what ``predict`` does with the networks' outputs
-INFERENCE_SETTINGS = ("photometric_refinement", "sigma_calibration")
+INFERENCE_SETTINGS = ("photometric_refinement", "sigma_weighted_refinement", "sigma_calibration")
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,10 @@ class ModelConfig:
             (:func:`deepv2cd.geometry.refine_poses_photometric`), so the poses returned explain
             the pixels to a fraction of a pixel; the depth is unchanged. Not part of the paper's
             method (off in its presets); the shipped driving and indoor models turn it on.
+        sigma_weighted_refinement: weigh each keyframe pixel in that refinement by its learned
+            uncertainty, ``uncertainty_weights(sigma / depth)`` (pixels whose depth is likely wrong
+            pull the poses less). Models without the uncertainty head weigh every pixel alike:
+            weighting by the entropy instead did not help DeepV2D's poses.
         uncertainty_head: add the DeepV2cD uncertainty head; False gives plain DeepV2D.
         sigma_scale, sigma_eps: ``sigma = s (1 - f) + eps`` in the internal unit.
         sigma_calibration: a factor on the sigma ``predict`` returns, fitted after training on
@@ -117,6 +121,7 @@ class ModelConfig:
     # coupled inference
     iterations: int = 5
     photometric_refinement: bool = False
+    sigma_weighted_refinement: bool = True
     # uncertainty head (DeepV2cD)
     uncertainty_head: bool = True
     sigma_scale: float = 2.0

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
-from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics
+from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics, uncertainty_weights
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
 from .config import INFERENCE_SETTINGS, ModelConfig
 from .depth import DepthNetwork
@@ -177,16 +177,18 @@ class DeepV2cD(nn.Module):
                 depth = (self._all_frame_depths(images, d_poses, intrinsics, d, depth_feats) if global_mode
                          else d.depth)
         if refinement is not None:  # the poses fitted to the pixels through the final depth
-            m.poses.append(self._refine(images, d.depth, poses, intrinsics, refinement))
+            m.poses.append(self._refine(images, d, poses, intrinsics, refinement))
         return out
 
-    @staticmethod
-    def _refine(images, depth, poses, intrinsics, refinement: PhotometricRefinement) -> torch.Tensor:
+    def _refine(self, images, d: DepthOutput, poses, intrinsics, refinement: PhotometricRefinement) -> torch.Tensor:
         """Photometrically refined poses (float64 inside, outside autocast), as ``poses``' dtype."""
-        key_depth = depth[:, 0] if depth.dim() == 4 else depth
+        depth = d.depth.detach().float()
+        weights = None
+        if self.config.sigma_weighted_refinement and d.sigma is not None:
+            weights = uncertainty_weights(d.sigma.detach().float() / depth.clamp_min(1e-6))
         with torch.autocast(images.device.type, enabled=False):
-            refined, _ = refine_poses_photometric(images.float(), key_depth.detach().float(), poses.float(),
-                                                  intrinsics.float(), refinement)
+            refined, _ = refine_poses_photometric(images.float(), depth, poses.float(), intrinsics.float(),
+                                                  refinement, weights)
         return refined.to(poses.dtype)
 
     def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput, features) -> torch.Tensor:

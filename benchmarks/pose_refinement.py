@@ -30,12 +30,17 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def variants() -> dict:
+def variants(with_sigma: bool) -> dict:
+    """name -> (settings or None for the network's poses, the pixel weights' source or None)."""
     from deepv2cd.geometry import PhotometricRefinement
 
-    return {"network": None, "no brightness": PhotometricRefinement(brightness=False),
-            "brightness, no prior": PhotometricRefinement(brightness_prior=None),
-            "default": PhotometricRefinement()}
+    out = {"network": (None, None), "plain": (PhotometricRefinement(brightness=False), None),
+           "brightness, no prior": (PhotometricRefinement(brightness_prior=None), None),
+           "brightness": (PhotometricRefinement(), None),
+           "+ entropy weights": (PhotometricRefinement(), "entropy")}
+    if with_sigma:
+        out["+ sigma weights"] = (PhotometricRefinement(), "sigma")
+    return out
 
 
 def exposed(images: torch.Tensor, spread: float, gen: torch.Generator) -> torch.Tensor:
@@ -47,18 +52,23 @@ def exposed(images: torch.Tensor, spread: float, gen: torch.Generator) -> torch.
 
 def run(model, dataset, spread: float, seed: int) -> dict:
     from deepv2cd.eval.poses import pose_errors, summarize_pose_errors
-    from deepv2cd.geometry import refine_poses_photometric
+    from deepv2cd.geometry import refine_poses_photometric, uncertainty_weights
 
     gen = torch.Generator().manual_seed(seed)
-    errors: dict[str, list] = {name: [] for name in variants()}
+    table = variants(model.config.uncertainty_head)
+    errors: dict[str, list] = {name: [] for name in table}
     for i in range(len(dataset)):
         clip = dataset[i]
         images = exposed(clip.images, spread, gen)[None]
         K = clip.intrinsics[None]
         pred = model.predict(images, K, refine_poses=False, precision="fp32")
-        for name, settings in variants().items():
-            poses = pred.poses if settings is None else refine_poses_photometric(images, pred.depth, pred.poses,
-                                                                                   K, settings)[0]
+        sources = {"entropy": pred.entropy, "sigma": None if pred.sigma is None else pred.sigma / pred.depth}
+        for name, (settings, source) in table.items():
+            if settings is None:
+                poses = pred.poses
+            else:
+                weights = None if source is None else uncertainty_weights(sources[source])
+                poses = refine_poses_photometric(images, pred.depth, pred.poses, K, settings, weights)[0]
             errors[name].append(pose_errors(poses, clip.poses[None]))
     out = {}
     for name, errs in errors.items():

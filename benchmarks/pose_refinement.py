@@ -15,7 +15,10 @@ It prints (and writes to ``OUT.json``) the mean rotation error and translation d
 the keyframe-to-neighbour pairs (``deepv2cd.eval.pose_metrics``) for each spread ``s``.
 
     python benchmarks/pose_exposure.py --checkpoint weights/deepv2cd-indoor --data synthroom \\
-        [--split val] [--clips 16] [--spread 0 0.08 0.15] [--seed 7] [--out PATH]
+        [--split val] [--clips 16] [--spread 0 0.08 0.15] [--seed 7] [--scale 1] [--out PATH]
+
+``--scale 2`` renders the clips at twice the network's size: ``predict`` runs the networks at their
+size and, by default, aligns the poses at the input's (``ModelConfig.refinement_scale``).
 """
 
 from __future__ import annotations
@@ -51,12 +54,23 @@ def exposed(images: torch.Tensor, spread: float, gen: torch.Generator) -> torch.
 
 
 def run(model, dataset, spread: float, seed: int) -> dict:
+    """Mean errors of every variant over ``dataset``; clips larger than the network's size are
+    aligned at their own size (one pyramid level more per doubling, as ``predict`` does), and then
+    ``predict``'s alignment at the network's size is a row too."""
+    from dataclasses import replace
+
     from deepv2cd.eval.poses import pose_errors, summarize_pose_errors
     from deepv2cd.geometry import refine_poses_photometric, uncertainty_weights
+    from deepv2cd.models.refinement import extra_levels
 
     gen = torch.Generator().manual_seed(seed)
     table = variants(model.config.uncertainty_head)
+    net_size = (model.config.height, model.config.width)
+    extra = extra_levels(tuple(dataset[0].images.shape[-2:]), net_size)
+    at_net_size = model.with_settings(photometric_refinement=True, refinement_scale=1.0) if extra else None
     errors: dict[str, list] = {name: [] for name in table}
+    if at_net_size is not None:
+        errors["+ sigma weights, at the network's size"] = []
     for i in range(len(dataset)):
         clip = dataset[i]
         images = exposed(clip.images, spread, gen)[None]
@@ -68,8 +82,12 @@ def run(model, dataset, spread: float, seed: int) -> dict:
                 poses = pred.poses
             else:
                 weights = None if source is None else uncertainty_weights(sources[source])
+                settings = replace(settings, levels=settings.levels + extra)
                 poses = refine_poses_photometric(images, pred.depth, pred.poses, K, settings, weights)[0]
             errors[name].append(pose_errors(poses, clip.poses[None]))
+        if at_net_size is not None:
+            poses = at_net_size.predict(images, K, precision="fp32").poses
+            errors["+ sigma weights, at the network's size"].append(pose_errors(poses, clip.poses[None]))
     out = {}
     for name, errs in errors.items():
         s = summarize_pose_errors(errs)
@@ -86,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clips", type=int, default=16)
     p.add_argument("--spread", type=float, nargs="+", default=[0.0, 0.08, 0.15])
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--scale", type=int, default=1, help="render the clips at this many times the network's size")
     p.add_argument("--out", type=Path, default=None, help="JSON file for the numbers (default: none)")
     args = p.parse_args(argv)
     if any(not 0 <= s < 1 for s in args.spread):
@@ -99,10 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         raise SystemExit(str(exc)) from None
     cfg = model.config
-    data = build_dataset(DataRequest(name=args.data, split=args.split, frames=cfg.frames,
-                                     size=(cfg.height, cfg.width), limit=args.clips))
+    if args.scale < 1:
+        raise SystemExit(f"--scale: expected >= 1, got {args.scale}")
+    size = (cfg.height * args.scale, cfg.width * args.scale)
+    data = build_dataset(DataRequest(name=args.data, split=args.split, frames=cfg.frames, size=size,
+                                     limit=args.clips))
     print(f"{args.checkpoint} on {args.data} {args.split}, {len(data)} clips of {cfg.frames} frames at "
-          f"{cfg.height}x{cfg.width}; neighbour gains uniform in [1 - s, 1 + s]; rotation ° / translation direction °")
+          f"{size[0]}x{size[1]} (the network's: {cfg.height}x{cfg.width}); neighbour gains uniform in [1 - s, 1 + s]; "
+          "rotation ° / translation direction °")
     results = {}
     with torch.inference_mode():
         for spread in args.spread:
@@ -114,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         from deepv2cd.utils.atomic import atomic_write_text
 
         record = {"checkpoint": args.checkpoint, "data": args.data, "split": args.split, "clips": len(data),
-                  "seed": args.seed, "spreads": results}
+                  "size": list(size), "seed": args.seed, "spreads": results}
         atomic_write_text(args.out, json.dumps(record, indent=1) + "\n")
     return 0
 

@@ -228,6 +228,30 @@ def test_predict_refines_as_the_config_says(model):
     assert not torch.allclose(a.poses, d.poses)
 
 
+def test_predict_aligns_a_larger_input_at_twice_the_network_size(model):
+    """A 2x input: the networks run at their size, the poses are aligned at 2x (one level more)
+    through the depth and sigma resized to it; refinement_scale 1 aligns at the network's size."""
+    from deepv2cd.geometry import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
+    from deepv2cd.models.refinement import refinement_size
+
+    torch.manual_seed(2)
+    images = torch.nn.functional.interpolate(_images(3), scale_factor=2.0, mode="bicubic").clamp(0, 255)[None]
+    K2 = torch.tensor([[2 * K_TINY[0], 2 * K_TINY[1], 2 * K_TINY[2] + 0.5, 2 * K_TINY[3] + 0.5]])
+    on = model.with_settings(photometric_refinement=True)
+    plain = on.predict(images, K2, iterations=1, refine_poses=False)
+    fine = on.predict(images, K2, iterations=1)
+    assert refinement_size((64, 128), (32, 64), 2.0) == (64, 128)
+    expected, _ = refine_poses_photometric(images, plain.depth, plain.poses, K2, PhotometricRefinement(levels=4),
+                                           uncertainty_weights(plain.sigma / plain.depth))
+    assert torch.allclose(fine.poses, expected, rtol=1e-4, atol=1e-4)  # metres vs the internal unit
+    assert torch.equal(fine.depth, plain.depth)
+    coarse = on.with_settings(refinement_scale=1.0).predict(images, K2, iterations=1)
+    assert not torch.allclose(coarse.poses, fine.poses, atol=1e-5)
+    assert torch.equal(coarse.depth, plain.depth)
+    with pytest.raises(ValueError, match="refinement_scale"):
+        model.with_settings(refinement_scale=0.5)
+
+
 def test_with_settings_changes_only_inference_settings(model):
     other = model.with_settings(photometric_refinement=True, sigma_calibration=0.5)
     assert other.config == model.config.replace(photometric_refinement=True, sigma_calibration=0.5)
@@ -237,6 +261,9 @@ def test_with_settings_changes_only_inference_settings(model):
     assert torch.allclose(b.sigma, 0.5 * a.sigma) and torch.equal(a.depth, b.depth)
     with pytest.raises(ValueError, match="width shape the networks"):
         model.with_settings(width=128)
+    with torch.inference_mode():  # a copy made under inference mode still predicts
+        c = model.with_settings(sigma_calibration=0.5).predict(images, K_TINY, iterations=1, refine_poses=False)
+    assert torch.equal(c.sigma, b.sigma)
 
 
 def test_forward_rejects_sizes_it_cannot_divide(model):

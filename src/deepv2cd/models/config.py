@@ -28,7 +28,7 @@ VOLUME_MODES = ("avg", "concat")
 
 
 # ModelConfig fields that only change what ``predict`` does with the networks' outputs
-INFERENCE_SETTINGS = ("photometric_refinement", "sigma_weighted_refinement", "sigma_calibration")
+INFERENCE_SETTINGS = ("photometric_refinement", "sigma_weighted_refinement", "refinement_scale", "sigma_calibration")
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,9 @@ class ModelConfig:
             uncertainty, ``uncertainty_weights(sigma / depth)`` (pixels whose depth is likely wrong
             pull the poses less). Models without the uncertainty head weigh every pixel alike:
             weighting by the entropy instead did not help DeepV2D's poses.
+        refinement_scale: ``predict`` aligns the frames for that refinement at up to this many
+            times the network's size (never above the input's; 1 = the network's size), through
+            the depth and sigma resized to it, with one pyramid level more per doubling.
         uncertainty_head: add the DeepV2cD uncertainty head; False gives plain DeepV2D.
         sigma_scale, sigma_eps: ``sigma = s (1 - f) + eps`` in the internal unit.
         sigma_calibration: a factor on the sigma ``predict`` returns, fitted after training on
@@ -122,6 +125,7 @@ class ModelConfig:
     iterations: int = 5
     photometric_refinement: bool = False
     sigma_weighted_refinement: bool = True
+    refinement_scale: float = 2.0
     # uncertainty head (DeepV2cD)
     uncertainty_head: bool = True
     sigma_scale: float = 2.0
@@ -216,6 +220,7 @@ class ModelConfig:
         need(self.sigma_scale > 0 and self.sigma_eps > 0,
              f"sigma_scale, sigma_eps: expected > 0, got {self.sigma_scale}, {self.sigma_eps}")
         need(self.sigma_calibration > 0, f"sigma_calibration: expected > 0, got {self.sigma_calibration}")
+        need(self.refinement_scale >= 1, f"refinement_scale: expected >= 1, got {self.refinement_scale}")
         need(self.uncertainty_layers >= 2, f"uncertainty_layers: expected >= 2, got {self.uncertainty_layers}")
         need(self.depth_norm in NORMS, f"depth_norm: expected one of {NORMS}, got {self.depth_norm!r}")
         need(self.motion_norm in NORMS, f"motion_norm: expected one of {NORMS}, got {self.motion_norm!r}")

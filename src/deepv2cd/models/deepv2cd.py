@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
-from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics, uncertainty_weights
+from ..geometry import PhotometricRefinement, resize_intrinsics
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
 from .config import INFERENCE_SETTINGS, ModelConfig
 from .depth import DepthNetwork
@@ -30,6 +30,7 @@ from .inputs import as_clip_images, as_intrinsics
 from .motion import FlowOverride, MotionNetwork
 from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
 from .precision import autocast, resolve_precision
+from .refinement import align_poses, extra_levels, refinement_size
 
 
 class DeepV2cD(nn.Module):
@@ -181,15 +182,9 @@ class DeepV2cD(nn.Module):
         return out
 
     def _refine(self, images, d: DepthOutput, poses, intrinsics, refinement: PhotometricRefinement) -> torch.Tensor:
-        """Photometrically refined poses (float64 inside, outside autocast), as ``poses``' dtype."""
-        depth = d.depth.detach().float()
-        weights = None
-        if self.config.sigma_weighted_refinement and d.sigma is not None:
-            weights = uncertainty_weights(d.sigma.detach().float() / depth.clamp_min(1e-6))
-        with torch.autocast(images.device.type, enabled=False):
-            refined, _ = refine_poses_photometric(images.float(), depth, poses.float(), intrinsics.float(),
-                                                  refinement, weights)
-        return refined.to(poses.dtype)
+        """Photometrically refined poses through ``d``'s depth (weighed by its sigma, as configured)."""
+        sigma = d.sigma if self.config.sigma_weighted_refinement else None
+        return align_poses(images, d.depth, sigma, poses, intrinsics, refinement)
 
     def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput, features) -> torch.Tensor:
         """``[B, N, H, W]``: the keyframe's depth and, for global mode, every other frame's."""
@@ -282,6 +277,8 @@ class DeepV2cD(nn.Module):
             refine_poses: refine the last poses by direct photometric alignment through the final
                 depth (:func:`deepv2cd.geometry.refine_poses_photometric`); None takes
                 ``config.photometric_refinement`` (on in the shipped driving and indoor models).
+                Frames larger than the network's size are aligned at up to
+                ``config.refinement_scale`` (2) times it, through the depth and sigma resized.
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres, times ``config.sigma_calibration``),
@@ -309,28 +306,35 @@ class DeepV2cD(nn.Module):
         clip, K = clip[:, order].to(device), K.to(device)
         size, net_size = (H, W), (self.config.height, self.config.width)
         resized = resize and size != net_size
+        net_clip, net_K = clip, K
         if resized:
-            clip = F.interpolate(clip.flatten(0, 1), size=net_size, mode="bilinear", align_corners=False,
-                                 antialias=True).view(B, N, 3, *net_size).clamp(0, 255)
-            K = resize_intrinsics(K, size, net_size)
+            net_clip, net_K = _resize_clip(clip, size, net_size), resize_intrinsics(K, size, net_size)
+        # larger input: the poses are aligned at up to config.refinement_scale x the network's size
+        ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
+        at_net_size = ref_size == net_size
 
         was_training = self.training
         self.eval()
         try:
             with torch.inference_mode():
-                out = self.forward(clip, K, iterations=iterations, mode=mode, precision=precision,
+                out = self.forward(net_clip, net_K, iterations=iterations, mode=mode, precision=precision,
                                    intermediate=False,
-                                   refinement=PhotometricRefinement() if refine_poses else None)
+                                   refinement=PhotometricRefinement() if refine_poses and at_net_size else None)
+                d = out.depth[-1]
+                if refine_poses and not at_net_size:
+                    up = lambda x: None if x is None else _resize_maps(x, ref_size)  # noqa: E731
+                    sigma_ref = up(d.sigma) if self.config.sigma_weighted_refinement else None
+                    out.motion[-1].poses.append(align_poses(
+                        _resize_clip(clip, size, ref_size), up(d.depth), sigma_ref, out.final_poses,
+                        resize_intrinsics(K, size, ref_size), PhotometricRefinement(),
+                        extra_levels(ref_size, net_size)))
         finally:
             self.train(was_training)
 
-        d = out.depth[-1]
         scale = self.config.depth_scale
 
         def back(x: torch.Tensor | None) -> torch.Tensor | None:
-            if x is None or not resized:
-                return x
-            return F.interpolate(x[:, None], size=size, mode="bilinear", align_corners=False)[:, 0]
+            return x if x is None or not resized else _resize_maps(x, size)
 
         poses_net = scale_translation(out.final_poses, 1.0 / scale)
         poses = torch.empty_like(poses_net)
@@ -390,8 +394,10 @@ class DeepV2cD(nn.Module):
         if other_keys:
             raise ValueError(f"with_settings: {', '.join(other_keys)} shape the networks; only "
                              f"{', '.join(INFERENCE_SETTINGS)} may change")
-        other = DeepV2cD(self.config.replace(**changes)).to(next(self.parameters()).device)
-        other.load_state_dict(self.state_dict())
+        # normal tensors even when called under inference_mode, so the copy can be used anywhere
+        with torch.inference_mode(False):
+            other = DeepV2cD(self.config.replace(**changes)).to(next(self.parameters()).device)
+            other.load_state_dict(self.state_dict())
         other.training_record = self.training_record
         return other.train(self.training)
 
@@ -421,3 +427,17 @@ class DeepV2cD(nn.Module):
 
 
 __all__ = ["DeepV2cD", "ModelOutput", "MotionOutput", "DepthOutput", "Prediction"]
+
+
+def _resize_clip(clip: torch.Tensor, size: tuple[int, int], to: tuple[int, int]) -> torch.Tensor:
+    """``[B, N, 3, *size]`` -> ``[B, N, 3, *to]``, bilinear and antialiased, in [0, 255]."""
+    B, N = clip.shape[:2]
+    if tuple(size) == tuple(to):
+        return clip
+    return F.interpolate(clip.flatten(0, 1), size=to, mode="bilinear", align_corners=False,
+                         antialias=True).view(B, N, 3, *to).clamp(0, 255)
+
+
+def _resize_maps(x: torch.Tensor, to: tuple[int, int]) -> torch.Tensor:
+    """``[B, h, w]`` -> ``[B, *to]``, bilinear."""
+    return F.interpolate(x[:, None], size=to, mode="bilinear", align_corners=False)[:, 0]

@@ -1,0 +1,52 @@
+"""How ``predict`` runs the photometric pose refinement: at which size, with which pixel weights.
+
+The networks see the frames at the model's size (64 x 192 for the driving model); the frames a user
+gives are usually several times larger, and their detail pins the poses down further. So the
+alignment runs at up to ``config.refinement_scale`` times the network's size (never above the
+input's), through the network's depth and sigma resized to it, with one pyramid level more per
+doubling so that its coarsest level stays as coarse as at the network's size.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import torch
+
+from ..geometry import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
+
+
+def refinement_size(input_size: tuple[int, int], net_size: tuple[int, int], scale: float) -> tuple[int, int]:
+    """The size the refinement aligns at: the network's times ``min(scale, input / network)``.
+
+    Example:
+        >>> refinement_size((375, 1242), (64, 192), 2.0)
+        (128, 384)
+        >>> refinement_size((64, 192), (64, 192), 2.0)
+        (64, 192)
+    """
+    factor = max(1.0, min(scale, input_size[0] / net_size[0], input_size[1] / net_size[1]))
+    return round(net_size[0] * factor), round(net_size[1] * factor)
+
+
+def extra_levels(size: tuple[int, int], net_size: tuple[int, int]) -> int:
+    """Pyramid levels to add at ``size`` so the coarsest level is as coarse as at ``net_size``."""
+    return max(0, round(math.log2(size[0] / net_size[0])))
+
+
+def align_poses(images: torch.Tensor, depth: torch.Tensor, sigma: torch.Tensor | None, poses: torch.Tensor,
+                 intrinsics: torch.Tensor, settings: PhotometricRefinement, levels_added: int = 0) -> torch.Tensor:
+    """Refined ``poses`` (their dtype) through ``depth``, each pixel weighed by ``sigma / depth`` if given.
+
+    Runs in float32 outside autocast (the alignment itself works in float64). ``depth`` and
+    ``sigma`` ``[B, H, W]`` are in the poses' translation unit, at the images' size.
+    """
+    depth = depth.detach().float()
+    weights = None if sigma is None else uncertainty_weights(sigma.detach().float() / depth.clamp_min(1e-6))
+    if levels_added:
+        settings = replace(settings, levels=settings.levels + levels_added)
+    with torch.autocast(images.device.type, enabled=False):
+        refined, _ = refine_poses_photometric(images.float(), depth, poses.float(), intrinsics.float(), settings,
+                                              weights)
+    return refined.to(poses.dtype)

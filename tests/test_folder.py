@@ -183,7 +183,7 @@ def test_other_aspect_ratios_warn_and_crop_on_request(tmp_path):
         Image.fromarray(f).save(folder / f"{i:03d}.png")
     (folder / "intrinsics.txt").write_text("100 100 79.5 59.5")
 
-    with pytest.warns(UserWarning, match=r"160x120 \(aspect 1.33\).*40x24 \(aspect 1.67\): stretched"):
+    with pytest.warns(UserWarning, match=r"160x120 \(aspect 1.33\).*40x24 \(the model.s aspect 1.67\): stretched"):
         stretched = ImageFolder(folder, size=(24, 40))
     assert stretched.crop_box is None
     with pytest.warns(UserWarning, match="cropped to the centre 160x96 first"):

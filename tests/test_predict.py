@@ -326,6 +326,15 @@ def test_refine_poses_option_reaches_the_model_and_the_summary(tmp_path, tiny_ch
         poses[flag] = read_poses_kitti(out / "trajectory_kitti.txt")
     assert summaries == {"--refine-poses": True, "--no-refine-poses": False}
     assert not np.allclose(poses["--refine-poses"], poses["--no-refine-poses"], atol=1e-6)
+    # larger frames (100 x 300) are read at twice the network's size where the poses are aligned
+    # (refinement_scale 2; the depth written there too), at the network's size without the refinement
+    big = write_frames(tmp_path / "big", 3, size=(100, 300), intrinsics="190 190 149.5 49.5")
+    for flag, size in (("--refine-poses", (64, 192)), ("--no-refine-poses", (32, 96))):
+        out = tmp_path / f"big{flag}"
+        assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(big), "--out", str(out),
+                     "--no-progress", "--device", "cpu", flag]) == 0
+        assert json.loads((out / "summary.json").read_text())["input"]["size"] == list(size)
+        assert np.load(out / "kf_000000" / "depth.npy").shape == size
     # a model without the refinement refuses the option in one line instead of ignoring it
     capsys.readouterr()
     rc = main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=trajectory(3))), "--input", str(inp),

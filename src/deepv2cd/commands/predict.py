@@ -16,7 +16,9 @@ Run a DeepV2cD checkpoint on a folder of frames (sorted by name) or a video file
 A short input (a folder of at most 10 frames, or at most --frames frames) is one clip; a longer one
 is cut into windows of --frames frames, one per keyframe every --stride frames, with the keyframe in
 the middle of its window, and the windows are chained into one trajectory. Frames are resized to the
-model's input size and the intrinsics scaled with them.
+model's input size and the intrinsics scaled with them; with the pose refinement on (the shipped
+models) they are read at up to twice that size, where the poses are aligned, and the maps are
+written at that size.
 
 Intrinsics (fx fy cx cy, pixels of the original frames): --intrinsics, else intrinsics.txt in the
 folder (beside a video: <name>.intrinsics.txt or intrinsics.txt), else a guess fx = fy = 1.2 W with
@@ -183,6 +185,25 @@ def load_input(args, size: tuple[int, int]):
     return folder, notes
 
 
+def read_size(args, cfg, refine: bool) -> tuple[int, int]:
+    """The size the frames are read at: the network's, or with the pose refinement up to
+    ``config.refinement_scale`` times it (never above the frames' own), where ``predict`` aligns the
+    poses; ``predict`` gives the networks the frames at their size either way."""
+    from ..data.folder import ImageFolder, centre_crop_box
+    from ..models.refinement import refinement_size
+
+    net = (int(cfg.height), int(cfg.width))
+    scale = float(getattr(cfg, "refinement_scale", 1.0))
+    if not refine or scale <= 1.0:
+        return net
+    with warnings.catch_warnings():  # the real read below warns about what matters
+        warnings.simplefilter("ignore")
+        original = ImageFolder(args.input, max_frames=2).original_size
+    if getattr(args, "crop", False):
+        original = centre_crop_box(original, net)[2:]
+    return refinement_size(original, net, scale)
+
+
 def model_summary(model, checkpoint: str, trained: bool) -> dict:
     """The model's part of ``summary.json``: weights, whether trained, the config and the training record."""
     cfg = model.config
@@ -217,7 +238,7 @@ def run(args) -> int:
     if args.compile:
         model.compile_networks()
     cfg = model.config
-    folder, notes = load_input(args, (cfg.height, cfg.width))
+    folder, notes = load_input(args, read_size(args, cfg, pose_refinement_used(model, args.refine_poses)))
     total = len(folder)
     short_folder = not folder.is_video and total <= SINGLE_CLIP_MAX
     frames = args.frames or (total if short_folder else int(cfg.frames))

@@ -207,8 +207,9 @@ class ImageFolder:
             return
         what = (f"cropped to the centre {self.crop_box[3]}x{self.crop_box[2]} first (--crop)" if self.crop_box
                 else "stretched to it; --crop takes the centre of each frame instead")
-        warnings.warn(f"{self.path}: frames are {w0}x{h0} (aspect {w0 / h0:.2f}) and the model's input "
-                      f"{size[1]}x{size[0]} (aspect {size[1] / size[0]:.2f}): {what}", UserWarning, stacklevel=3)
+        warnings.warn(f"{self.path}: frames are {w0}x{h0} (aspect {w0 / h0:.2f}) and read at "
+                      f"{size[1]}x{size[0]} (the model's aspect {size[1] / size[0]:.2f}): {what}", UserWarning,
+                      stacklevel=3)
 
     def _read_folder(self, step: int, max_frames: int | None) -> tuple[list[np.ndarray], list[str]]:
         files = sorted((p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES

@@ -159,3 +159,20 @@ def test_written_sequences_read_back_exactly(tmp_path):
     with pytest.raises(ValueError, match="depth: expected"):
         write_tum_sequence(tmp_path / "bad", clip.images, depth[:2], clip.poses, clip.intrinsics)
     assert not (tmp_path / "bad").exists()
+
+
+def test_frames_are_resized_as_pillow_averages_them():
+    # the reference: Pillow's bilinear resize, which averages when shrinking; plain bilinear sampling
+    # of a fine checkerboard aliases it, the averaging resize gives its mean grey
+    from PIL import Image
+
+    from deepv2cd.data.raster import resize_antialiased, resize_bilinear
+
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (120, 160, 3)).astype(np.uint8)
+    ours = resize_antialiased(torch.from_numpy(frame).permute(2, 0, 1).float(), (24, 32))
+    pil = np.asarray(Image.fromarray(frame).resize((32, 24), Image.BILINEAR), dtype=np.float32)
+    assert np.abs(ours.permute(1, 2, 0).numpy() - pil).max() <= 1.5
+    board = torch.from_numpy(((np.indices((120, 160)).sum(0) % 2) * 255).astype(np.float32))[None]
+    assert resize_antialiased(board, (24, 32)).sub(127.5).abs().max() < 2.0
+    assert resize_bilinear(board, (24, 32)).sub(127.5).abs().max() > 100.0

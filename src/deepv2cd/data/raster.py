@@ -77,6 +77,22 @@ def resize_bilinear(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return out if batched else out[0]
 
 
+def resize_antialiased(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Bilinear resize of ``[C, H, W]`` (or ``[B, C, H, W]``) that averages when shrinking, as Pillow's
+    ``Image.BILINEAR`` does (``torch``'s ``antialias=True``), same pixel convention as :func:`resize_bilinear`.
+
+    For frames several times larger than the model's input (TUM's 640 x 480 to 128 x 96) plain
+    bilinear sampling aliases fine texture into noise that differs from frame to frame; the
+    synthetic training frames are rendered band-limited, so an averaging resize is what they look like.
+    """
+    if tuple(image.shape[-2:]) == tuple(size):
+        return image
+    batched = image.dim() == 4
+    x = image if batched else image[None]
+    out = F.interpolate(x.float(), size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
+    return out if batched else out[0]
+
+
 def resize_nearest(values: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Nearest-neighbour resize of an ``[H, W]`` map to ``size``; every output value is an input value.
 

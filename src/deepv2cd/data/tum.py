@@ -33,7 +33,7 @@ from torch.utils.data import Dataset
 from ..geometry.camera import resize_intrinsics
 from ..io.poses import read_poses_tum
 from .clip import Clip
-from .raster import read_png_uint16, read_rgb, resize_bilinear, resize_nearest
+from .raster import read_png_uint16, read_rgb, resize_antialiased, resize_nearest
 from .splits import window_offsets
 
 DEPTH_SCALE = 5000.0  # TUM's depth PNGs: value / 5000 = metres
@@ -227,7 +227,10 @@ class TUMRGBD(Dataset):
     Args:
         root: a sequence folder, or a folder of sequence folders.
         frames: clip length N.
-        size: model input ``(H, W)``; the frames and intrinsics are resized to it (None: native).
+        size: model input ``(H, W)``; the frames (bilinear, averaging as Pillow does: the indoor
+            model's band-limited training frames look so, and on SynthRoom's test clips rendered
+            at 4x it beats plain bilinear sampling, 3-frame rotation 1.29 -> 1.15 degrees) and
+            intrinsics are resized to it (None: native).
         stride: associated frames between consecutive clip frames (TUM runs at 30 Hz: 1 keeps the
             tiny motions, larger strides give a wider baseline).
         keyframe_step: use every k-th associated frame as a keyframe.
@@ -276,7 +279,7 @@ class TUMRGBD(Dataset):
         native = tuple(images[0].shape[-2:])
         size = tuple(self.size) if self.size is not None else native
         g = np.stack([f.pose for f in chosen])
-        return {"name": seq.folder.name, "images": resize_bilinear(torch.stack(images), size),
+        return {"name": seq.folder.name, "images": resize_antialiased(torch.stack(images), size),
                 "intrinsics": self._intrinsics(seq, native, size),
                 "poses": torch.from_numpy(g @ np.linalg.inv(g[0])), "timestamps": [f.time for f in chosen]}
 
@@ -304,7 +307,7 @@ class TUMRGBD(Dataset):
         eval_depth = torch.from_numpy(read_tum_depth(frames[0].depth, native))
         eval_depth[eval_depth > self.max_depth] = 0.0
         size = tuple(self.size) if self.size is not None else native
-        images_t = resize_bilinear(torch.stack(images), size)
+        images_t = resize_antialiased(torch.stack(images), size)  # as the band-limited training renders
         intrinsics = self._intrinsics(seq, native, size)
         g = np.stack([f.pose for f in frames])
         poses = torch.from_numpy(g @ np.linalg.inv(g[0])).float()

@@ -1,24 +1,30 @@
-"""Pose errors when the neighbours' exposure differs from the keyframe's (a camera's auto exposure).
+"""The photometric pose refinement's parts, one at a time, and under exposure changes.
 
 Both synthetic data sets lock the exposure for a clip, real cameras do not. For each validation clip
 every neighbour's 8-bit levels are scaled by a gain drawn uniformly from ``[1 - s, 1 + s]``
 (clipped at 255; the keyframe keeps its own), the model predicts with its own pose refinement off,
 and from the same prediction the poses are refined with each variant of
-:class:`deepv2cd.geometry.PhotometricRefinement`:
+:func:`deepv2cd.geometry.refine_poses_photometric`:
 
 - ``network``: no refinement, the motion network's poses;
-- ``no brightness``: the alignment without the brightness model;
-- ``brightness, no prior``: the affine brightness change solved freely with the pose;
-- ``default``: the brightness change under the default prior (what the shipped models run).
+- ``plain``: the alignment alone (the Huber norm, no brightness model, every pixel alike);
+- ``brightness, no prior``: with the affine brightness change solved freely with the pose;
+- ``brightness``: with the brightness change under the default prior;
+- ``+ entropy weights``: and the pixels weighed by ``uncertainty_weights(entropy)``;
+- ``+ sigma weights``: or by ``uncertainty_weights(sigma / depth)`` (models with the uncertainty
+  head);
+- ``+ Tukey``: and Tukey's biweight instead of the Huber norm: what ``predict`` runs with the
+  default settings (every pixel alike for a model without the uncertainty head).
 
-It prints (and writes to ``OUT.json``) the mean rotation error and translation direction error of
-the keyframe-to-neighbour pairs (``deepv2cd.eval.pose_metrics``) for each spread ``s``.
+It prints (and writes to ``--out``) the mean rotation error and translation direction error of the
+keyframe-to-neighbour pairs (``deepv2cd.eval.pose_errors``) for each spread ``s``.
 
-    python benchmarks/pose_exposure.py --checkpoint weights/deepv2cd-indoor --data synthroom \\
+    python benchmarks/pose_refinement.py --checkpoint weights/deepv2cd-indoor --data synthroom \\
         [--split val] [--clips 16] [--spread 0 0.08 0.15] [--seed 7] [--scale 1] [--out PATH]
 
 ``--scale 2`` renders the clips at twice the network's size: ``predict`` runs the networks at their
-size and, by default, aligns the poses at the input's (``ModelConfig.refinement_scale``).
+size and, by default, aligns the poses at the input's (``ModelConfig.refinement_scale``); each
+variant then aligns at the input's size, and a last row aligns at the network's.
 """
 
 from __future__ import annotations
@@ -35,14 +41,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def variants(with_sigma: bool) -> dict:
     """name -> (settings or None for the network's poses, the pixel weights' source or None)."""
+    from dataclasses import replace
+
     from deepv2cd.geometry import PhotometricRefinement
 
-    out = {"network": (None, None), "plain": (PhotometricRefinement(brightness=False), None),
-           "brightness, no prior": (PhotometricRefinement(brightness_prior=None), None),
-           "brightness": (PhotometricRefinement(), None),
-           "+ entropy weights": (PhotometricRefinement(), "entropy")}
+    huber = PhotometricRefinement(tukey=None)
+    out = {"network": (None, None), "plain": (replace(huber, brightness=False), None),
+           "brightness, no prior": (replace(huber, brightness_prior=None), None),
+           "brightness": (huber, None),
+           "+ entropy weights": (huber, "entropy")}
     if with_sigma:
-        out["+ sigma weights"] = (PhotometricRefinement(), "sigma")
+        out["+ sigma weights"] = (huber, "sigma")
+    out["+ Tukey"] = (PhotometricRefinement(), "sigma" if with_sigma else None)
     return out
 
 
@@ -70,7 +80,7 @@ def run(model, dataset, spread: float, seed: int) -> dict:
     at_net_size = model.with_settings(photometric_refinement=True, refinement_scale=1.0) if extra else None
     errors: dict[str, list] = {name: [] for name in table}
     if at_net_size is not None:
-        errors["+ sigma weights, at the network's size"] = []
+        errors["+ Tukey, at the network's size"] = []
     for i in range(len(dataset)):
         clip = dataset[i]
         images = exposed(clip.images, spread, gen)[None]
@@ -87,7 +97,7 @@ def run(model, dataset, spread: float, seed: int) -> dict:
             errors[name].append(pose_errors(poses, clip.poses[None]))
         if at_net_size is not None:
             poses = at_net_size.predict(images, K, precision="fp32").poses
-            errors["+ sigma weights, at the network's size"].append(pose_errors(poses, clip.poses[None]))
+            errors["+ Tukey, at the network's size"].append(pose_errors(poses, clip.poses[None]))
     out = {}
     for name, errs in errors.items():
         s = summarize_pose_errors(errs)

@@ -208,3 +208,40 @@ def test_pixel_weights_silence_a_region_that_moves_on_its_own():
         refine_poses_photometric(moved, depth, poses, K, settings, torch.zeros(1, 96, 128))
     with pytest.raises(ValueError, match="weights"):
         refine_poses_photometric(moved, depth, poses, K, settings, torch.ones(1, 48, 64))
+
+
+def test_tukeys_biweight_matches_its_closed_form():
+    # a flat keyframe and a neighbour offset by known residuals, at the identity pose: the cost and
+    # the robust weights are the biweight's, rho = c^2 / 6 (1 - (1 - (r / c)^2)^3), w = (1 - (r / c)^2)^2
+    from deepv2cd.geometry.camera import backproject
+    from deepv2cd.geometry.direct import _residuals
+
+    r = torch.tensor([0.0, 3.0, 9.0, 17.0, 18.0, 40.0, -9.0, -100.0]).repeat(4, 1)[None].double()  # [1, 4, 8]
+    I_0 = torch.full_like(r, 100.0)
+    K = torch.tensor([[8.0, 8.0, 3.5, 1.5]], dtype=torch.float64)
+    points = backproject(torch.full_like(r, 2.0), K)
+    grads = torch.zeros(1, 2, 4, 8, dtype=torch.float64)
+    T, ab = torch.eye(4, dtype=torch.float64)[None], torch.zeros(1, 2, dtype=torch.float64)
+    c = 18.0
+    res, w, *_, cost = _residuals(I_0, I_0 + r, grads, points, T, ab, K, 3.0, tukey=c)
+    u2 = (r / c).clamp(-1, 1) ** 2
+    assert torch.allclose(res, r) and torch.allclose(w, (1 - u2) ** 2)
+    assert torch.allclose(cost, (c * c / 6 * (1 - (1 - u2) ** 3)).mean().reshape(1))
+    assert w[0, 0, 5] == 0 and w[0, 0, 7] == 0  # beyond the cut-off: no force at all
+
+
+def test_tukeys_biweight_lets_a_region_that_moves_on_its_own_pull_less():
+    # the scene of the weights test above without any weights: Huber's norm lets the moved block
+    # pull the pose with a constant force, Tukey's biweight (the default) with less
+    images, K, R = _rotated_pair([0.01, -0.02, 0.005])
+    moved = images.clone()
+    moved[0, 1, :, 20:80, 10:60] = images[0, 1, :, 20:80, 15:65]
+    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
+    depth = torch.full((1, 96, 128), 4.0)
+    huber, _ = refine_poses_photometric(moved, depth, poses, K, PhotometricRefinement(brightness=False, tukey=None))
+    tukey, info = refine_poses_photometric(moved, depth, poses, K, PhotometricRefinement(brightness=False))
+    err_huber, err_tukey = _rotation_error_deg(huber[0, 1], R), _rotation_error_deg(tukey[0, 1], R)
+    assert err_tukey < 0.75 * err_huber, (err_tukey, err_huber)
+    assert (info["cost_after"] < info["cost_before"]).all()
+    with pytest.raises(ValueError, match="tukey"):
+        PhotometricRefinement(tukey=0.0)

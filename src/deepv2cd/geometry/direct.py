@@ -5,7 +5,8 @@ warped into the keyframe through that depth, matches it:
 
     E_j(xi) = sum_x rho( I_j(Psi(exp(xi) g_0j, x, Z(x))) - I_0(x) )
 
-with ``rho`` the Huber function (moving objects and occlusions pull with a bounded force), solved
+with ``rho`` Tukey's biweight (moving objects and occlusions beyond its cut-off pull with no
+force; the Huber function, a bounded force, as an option), solved
 coarse to fine on an image pyramid by Levenberg-Marquardt steps on the linearisation
 
     r(xi) ~ r + J xi,    J = [dI_j/du, dI_j/dv] J_pix(X_j),    (J^T W J + lambda diag) xi = -J^T W r
@@ -46,17 +47,23 @@ class PhotometricRefinement:
     Attributes:
         levels: pyramid levels (each half the size of the one above; the finest is the input).
         iterations: Levenberg-Marquardt iterations per level.
-        huber: Huber threshold in grey levels (0-255): residuals above it count linearly. The
-            defaults (16 iterations, 3 grey levels) against 8 and 10 on the 16 validation clips
-            of SynthDrive and of SynthRoom: rotation error 0.103 -> 0.084 and 1.39 -> 1.25
-            degrees, translation direction 1.73 -> 1.39 and 45.6 -> 39.8 degrees; the threshold
-            does most of it (a near-L1 norm is the more robust one).
+        huber: Huber threshold in grey levels (0-255), the norm when ``tukey`` is None: residuals
+            above it count linearly. 16 iterations and 3 grey levels against 8 and 10 on the 16
+            validation clips of SynthDrive and of SynthRoom: rotation error 0.103 -> 0.084 and
+            1.39 -> 1.25 degrees, translation direction 1.73 -> 1.39 and 45.6 -> 39.8 degrees.
+        tukey: cut-off in grey levels of Tukey's biweight, the default norm: residuals beyond it
+            (a person walking, a car passing, an occlusion) pull with no force at all, where
+            Huber's keep a constant one. From the sigma-weighted Huber alignment, 18 on the 16
+            validation clips: SynthDrive rotation 0.068 -> 0.060 degrees, translation direction
+            0.77 -> 0.64, SynthRoom rotation 1.11 -> 0.97 (3-frame clips 1.63 -> 1.28); a cut-off
+            of 9 did better indoors (0.89, 1.14) but worse on SynthDrive's translation (1.03).
+            None: the Huber norm.
         damping: initial Levenberg-Marquardt damping (relative to the diagonal).
         min_pixels: an edge with fewer valid pixels at a level keeps its pose there.
         brightness: solve an affine brightness change ``(1 + a) I + b`` of each neighbour against
             the keyframe with its pose. Real video's auto exposure changes between frames; with the
-            neighbours' levels scaled by up to +-8 % (`benchmarks/pose_exposure.py`, 16 validation
-            clips) the rotation error without it grows from 0.084 to 0.121 degrees on SynthDrive
+            neighbours' levels scaled by up to +-8 % (`benchmarks/pose_refinement.py`, 16 validation
+            clips, the Huber norm) the rotation error without it grows from 0.084 to 0.121 degrees on SynthDrive
             and from 1.25 to 3.52 on SynthRoom (worse than no refinement, 2.34); with it, 0.083
             and 1.35.
         brightness_prior: standard deviations ``(of a, of b in grey levels)`` of a Gaussian prior
@@ -72,12 +79,15 @@ class PhotometricRefinement:
     min_pixels: int = 200
     brightness: bool = True
     brightness_prior: tuple[float, float] | None = (0.1, 10.0)
+    tukey: float | None = 18.0
 
     def __post_init__(self) -> None:
         if self.levels < 1 or self.iterations < 1:
             raise ValueError(f"levels and iterations: expected >= 1, got {self.levels} and {self.iterations}")
         if not self.huber > 0 or not self.damping > 0:
             raise ValueError(f"huber and damping: expected > 0, got {self.huber} and {self.damping}")
+        if self.tukey is not None and not self.tukey > 0:
+            raise ValueError(f"tukey: expected None or a cut-off > 0, got {self.tukey}")
         if self.brightness_prior is not None and not (
                 len(self.brightness_prior) == 2 and all(v > 0 for v in self.brightness_prior)):
             raise ValueError(f"brightness_prior: expected None or two standard deviations > 0, "
@@ -108,7 +118,7 @@ def _prior_cost(ab, prior):
     return 0.5 * ((ab[:, 0] / prior[0]) ** 2 + (ab[:, 1] / prior[1]) ** 2)
 
 
-def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_weights=None):
+def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_weights=None, tukey=None):
     """Residuals, robust weights, sampled gradients, points and costs of ``n`` edges at one level.
 
     ``ab [n, 2]`` is each edge's brightness change: the keyframe's grey level ``I`` is compared as
@@ -123,17 +133,22 @@ def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_w
     r = samples[:, 0] - (1 + ab[:, 0, None, None]) * I_0 - ab[:, 1, None, None]
     a = r.abs()
     c = valid if pixel_weights is None else valid * pixel_weights
-    w = torch.where(a <= huber, torch.ones_like(a), huber / a.clamp_min(1e-12)) * c
-    rho = torch.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber)) * c
+    if tukey is not None:  # Tukey's biweight: residuals beyond the cut-off pull with no force at all
+        u2 = (a / tukey).clamp(max=1.0) ** 2
+        w = (1 - u2) ** 2 * c
+        rho = (tukey * tukey / 6) * (1 - (1 - u2) ** 3) * c
+    else:
+        w = torch.where(a <= huber, torch.ones_like(a), huber / a.clamp_min(1e-12)) * c
+        rho = torch.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber)) * c
     count = valid.flatten(1).sum(1)
     cost = rho.flatten(1).sum(1) / c.flatten(1).sum(1).clamp_min(1e-9) + _prior_cost(ab, prior)
     return r, w, samples[:, 1:], X_j, valid, count, cost
 
 
-def _finest_cost(I_0, I_j, Z, K, T, ab, huber, prior=None, pixel_weights=None):
+def _finest_cost(I_0, I_j, Z, K, T, ab, huber, prior=None, pixel_weights=None, tukey=None):
     """The robust cost at the input size."""
     no_grads = torch.zeros_like(I_j)[:, None].expand(-1, 2, -1, -1)
-    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, huber, prior, pixel_weights)[-1]
+    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, huber, prior, pixel_weights, tukey)[-1]
 
 
 def uncertainty_weights(uncertainty: torch.Tensor) -> torch.Tensor:
@@ -186,7 +201,7 @@ def refine_poses_photometric(
             of the depth's uncertainty), rescaled to mean 1 per image; None: every pixel alike.
             On SynthDrive's validation clips weighting by ``uncertainty_weights(sigma / depth)``
             of ``deepv2cd-driving`` brings the rotation error from 0.085 to 0.068 degrees and the
-            translation direction from 1.41 to 0.77; on SynthRoom's 1.25 to 1.11 degrees.
+            translation direction from 1.41 to 0.77 (the Huber norm); on SynthRoom's 1.25 to 1.11.
 
     Returns:
         ``(poses [B, N, 4, 4], info)``: the refined poses and, per edge ``[B, N - 1]``, the robust
@@ -243,7 +258,7 @@ def refine_poses_photometric(
         # mean 1, so that the brightness prior weighs as much against the pixels as without weights
         weight_map = weights.to(dt) / weights.to(dt).flatten(1).mean(1)[:, None, None]
         weight_map = weight_map[:, None].expand(B, E, H, W).reshape(B * E, H, W)
-    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map)
+    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map, settings.tukey)
     for size in reversed(sizes):
         if size == (H, W):
             I0_l, Ij_l, Z_l, K_l, weights_l = I_0, I_j, Z, K, weight_map
@@ -258,7 +273,8 @@ def refine_poses_photometric(
         points_0 = backproject(Z_l, K_l)
         key = I0_l.reshape(B * E, -1, 1)
         lam = torch.full((B * E,), settings.damping, dtype=dt, device=images.device)
-        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings.huber, prior, weights_l)
+        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings.huber, prior, weights_l,
+                             settings.tukey)
         usable = current[5] >= settings.min_pixels
         for _ in range(settings.iterations):
             r, w, gj, X_j, _, count, cost = current
@@ -281,7 +297,8 @@ def refine_poses_photometric(
                                torch.zeros_like(step))
             T_try = se3_exp(step[:, :6]) @ T
             ab_try = ab + step[:, 6:] if settings.brightness else ab
-            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings.huber, prior, weights_l)
+            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings.huber, prior, weights_l,
+                               settings.tukey)
             # a step is kept where it lowers the robust cost over a comparable set of pixels
             better = (trial[-1] < cost) & (trial[5] >= 0.5 * count) & usable
             T = torch.where(better[:, None, None], T_try, T)
@@ -290,7 +307,7 @@ def refine_poses_photometric(
             current = tuple(torch.where(_expand(better, t), t, c) for t, c in zip(trial, current))
     # the coarse levels minimise their own costs: a neighbour that ends worse off at the input
     # size than it started keeps the pose it was given
-    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map)
+    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map, settings.tukey)
     worse = ~(cost_after <= cost_before)
     T = torch.where(worse[:, None, None], T0, T)
     ab = torch.where(worse[:, None], torch.zeros_like(ab), ab)

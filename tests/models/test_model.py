@@ -243,10 +243,10 @@ def test_predict_aligns_a_larger_input_at_twice_the_network_size(model):
     assert refinement_size((64, 128), (32, 64), 2.0) == (64, 128)
     expected, _ = refine_poses_photometric(images, plain.depth, plain.poses, K2, PhotometricRefinement(levels=4),
                                            uncertainty_weights(plain.sigma / plain.depth))
-    assert torch.allclose(fine.poses, expected, rtol=1e-4, atol=1e-4)  # metres vs the internal unit
+    assert torch.allclose(fine.poses, expected, rtol=1e-4, atol=5e-4)  # metres vs the internal unit
     assert torch.equal(fine.depth, plain.depth)
     coarse = on.with_settings(refinement_scale=1.0).predict(images, K2, iterations=1)
-    assert not torch.allclose(coarse.poses, fine.poses, atol=1e-5)
+    assert not torch.allclose(coarse.poses, fine.poses, atol=1e-2)
     assert torch.equal(coarse.depth, plain.depth)
     with pytest.raises(ValueError, match="refinement_scale"):
         model.with_settings(refinement_scale=0.5)

@@ -186,15 +186,19 @@ def test_uncertainty_weights_closed_form():
             uncertainty_weights(bad)
 
 
+def _moved_block_scene():
+    """A pure rotation whose neighbour shows, in a third of the view, a block shifted 5 pixels."""
+    images, K, R = _rotated_pair([0.01, -0.02, 0.005])
+    moved = images.clone()
+    moved[0, 1, :, 20:80, 10:60] = images[0, 1, :, 20:80, 15:65]
+    return moved, K, R, torch.eye(4).expand(1, 2, 4, 4).clone(), torch.full((1, 96, 128), 4.0)
+
+
 def test_pixel_weights_silence_a_region_that_moves_on_its_own():
     # a pure rotation, but a third of the neighbour shows something that moved by itself (a block
     # of the view shifted 5 pixels): weighing it out recovers the rotation; weighing every pixel
     # alike, the block pulls the pose
-    images, K, R = _rotated_pair([0.01, -0.02, 0.005])
-    moved = images.clone()
-    moved[0, 1, :, 20:80, 10:60] = images[0, 1, :, 20:80, 15:65]
-    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
-    depth = torch.full((1, 96, 128), 4.0)
+    moved, K, R, poses, depth = _moved_block_scene()
     settings = PhotometricRefinement(brightness=False)
     weights = torch.ones(1, 96, 128)
     weights[0, 14:86, 4:66] = 0.0  # the block, with the margin the rotation moves it by
@@ -233,11 +237,7 @@ def test_tukeys_biweight_matches_its_closed_form():
 def test_tukeys_biweight_lets_a_region_that_moves_on_its_own_pull_less():
     # the scene of the weights test above without any weights: Huber's norm lets the moved block
     # pull the pose with a constant force, Tukey's biweight (the default) with less
-    images, K, R = _rotated_pair([0.01, -0.02, 0.005])
-    moved = images.clone()
-    moved[0, 1, :, 20:80, 10:60] = images[0, 1, :, 20:80, 15:65]
-    poses = torch.eye(4).expand(1, 2, 4, 4).clone()
-    depth = torch.full((1, 96, 128), 4.0)
+    moved, K, R, poses, depth = _moved_block_scene()
     huber, _ = refine_poses_photometric(moved, depth, poses, K, PhotometricRefinement(brightness=False, tukey=None))
     tukey, info = refine_poses_photometric(moved, depth, poses, K, PhotometricRefinement(brightness=False))
     err_huber, err_tukey = _rotation_error_deg(huber[0, 1], R), _rotation_error_deg(tukey[0, 1], R)

@@ -69,12 +69,7 @@ def resize_bilinear(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     No antialiasing, ``align_corners=False``: a pixel ``x'`` samples the source at
     ``(x' + 0.5) * W / W' - 0.5``, the convention of ``deepv2cd.geometry.scale_intrinsics``.
     """
-    if tuple(image.shape[-2:]) == tuple(size):
-        return image
-    batched = image.dim() == 4
-    x = image if batched else image[None]
-    out = F.interpolate(x.float(), size=tuple(size), mode="bilinear", align_corners=False, antialias=False)
-    return out if batched else out[0]
+    return _bilinear(image, size, antialias=False)
 
 
 def resize_antialiased(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -85,11 +80,15 @@ def resize_antialiased(image: torch.Tensor, size: tuple[int, int]) -> torch.Tens
     bilinear sampling aliases fine texture into noise that differs from frame to frame; the
     synthetic training frames are rendered band-limited, so an averaging resize is what they look like.
     """
+    return _bilinear(image, size, antialias=True)
+
+
+def _bilinear(image: torch.Tensor, size: tuple[int, int], antialias: bool) -> torch.Tensor:
     if tuple(image.shape[-2:]) == tuple(size):
         return image
     batched = image.dim() == 4
     x = image if batched else image[None]
-    out = F.interpolate(x.float(), size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
+    out = F.interpolate(x.float(), size=tuple(size), mode="bilinear", align_corners=False, antialias=antialias)
     return out if batched else out[0]
 
 

@@ -227,7 +227,8 @@ def test_tukeys_biweight_matches_its_closed_form():
     grads = torch.zeros(1, 2, 4, 8, dtype=torch.float64)
     T, ab = torch.eye(4, dtype=torch.float64)[None], torch.zeros(1, 2, dtype=torch.float64)
     c = 18.0
-    res, w, *_, cost = _residuals(I_0, I_0 + r, grads, points, T, ab, K, 3.0, tukey=c)
+    res, w, *_, cost = _residuals(I_0, I_0 + r, grads, points, T, ab, K,
+                                  PhotometricRefinement(brightness=False, tukey=c))
     u2 = (r / c).clamp(-1, 1) ** 2
     assert torch.allclose(res, r) and torch.allclose(w, (1 - u2) ** 2)
     assert torch.allclose(cost, (c * c / 6 * (1 - (1 - u2) ** 3)).mean().reshape(1))

@@ -21,7 +21,8 @@ the pose given keeps the pose given.
 Why: the learned Flow-SE3 updates correct the pose network's poses by a few tenths of a pixel at
 the network's resolution; on real video the remaining misalignment is often a pixel or more (about
 half a degree at 192 pixels across a KITTI frame). The grey levels themselves pin it down to a
-fraction of that (``predict`` aligns the frames at the network's size).
+fraction of that (``predict`` aligns the frames at up to twice the network's size,
+:mod:`deepv2cd.models.refinement`).
 """
 
 from __future__ import annotations
@@ -62,10 +63,10 @@ class PhotometricRefinement:
         min_pixels: an edge with fewer valid pixels at a level keeps its pose there.
         brightness: solve an affine brightness change ``(1 + a) I + b`` of each neighbour against
             the keyframe with its pose. Real video's auto exposure changes between frames; with the
-            neighbours' levels scaled by up to +-8 % (`benchmarks/pose_refinement.py`, 16 validation
-            clips, the Huber norm) the rotation error without it grows from 0.084 to 0.121 degrees on SynthDrive
-            and from 1.25 to 3.52 on SynthRoom (worse than no refinement, 2.34); with it, 0.083
-            and 1.35.
+            neighbours' levels scaled by up to +-8 % (`benchmarks/pose_refinement.py`, 16
+            validation clips, the Huber norm) the rotation error without it grows from 0.084 to
+            0.121 degrees on SynthDrive and from 1.25 to 3.52 on SynthRoom (worse than no
+            refinement, 2.34); with it, 0.083 and 1.35.
         brightness_prior: standard deviations ``(of a, of b in grey levels)`` of a Gaussian prior
             that keeps ``(a, b)`` near zero unless the pixels ask for more (``None``: no prior).
             Without it the two unknowns absorb residuals of a poor depth where the exposure is
@@ -111,6 +112,11 @@ def _downsample_depth(depth: torch.Tensor, size: tuple[int, int]) -> torch.Tenso
     return torch.where(ok, share / inv.clamp_min(1e-9), torch.zeros_like(inv))
 
 
+def _prior(settings: PhotometricRefinement) -> tuple[float, float] | None:
+    """The brightness prior's standard deviations, None where there is no prior or no brightness model."""
+    return settings.brightness_prior if settings.brightness else None
+
+
 def _prior_cost(ab, prior):
     """The brightness prior's share of the per-pixel cost, ``0.5 ((a / s_a)^2 + (b / s_b)^2)``."""
     if prior is None:
@@ -118,12 +124,13 @@ def _prior_cost(ab, prior):
     return 0.5 * ((ab[:, 0] / prior[0]) ** 2 + (ab[:, 1] / prior[1]) ** 2)
 
 
-def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_weights=None, tukey=None):
+def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, settings: PhotometricRefinement, pixel_weights=None):
     """Residuals, robust weights, sampled gradients, points and costs of ``n`` edges at one level.
 
     ``ab [n, 2]`` is each edge's brightness change: the keyframe's grey level ``I`` is compared as
-    ``(1 + a) I + b``. ``pixel_weights [n, h, w]`` (mean 1) weigh the keyframe's pixels; the cost
-    is the weighted mean of the robust norm over the valid pixels.
+    ``(1 + a) I + b``; ``settings`` give the robust norm and the brightness prior.
+    ``pixel_weights [n, h, w]`` (mean 1) weigh the keyframe's pixels; the cost is the weighted mean
+    of the robust norm over the valid pixels.
     """
     X_j = transform_points(T, points_0)
     uv, in_front = project(X_j, K, return_valid=True)
@@ -133,6 +140,7 @@ def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_w
     r = samples[:, 0] - (1 + ab[:, 0, None, None]) * I_0 - ab[:, 1, None, None]
     a = r.abs()
     c = valid if pixel_weights is None else valid * pixel_weights
+    huber, tukey = settings.huber, settings.tukey
     if tukey is not None:  # Tukey's biweight: residuals beyond the cut-off pull with no force at all
         u2 = (a / tukey).clamp(max=1.0) ** 2
         w = (1 - u2) ** 2 * c
@@ -141,14 +149,14 @@ def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, huber, prior=None, pixel_w
         w = torch.where(a <= huber, torch.ones_like(a), huber / a.clamp_min(1e-12)) * c
         rho = torch.where(a <= huber, 0.5 * r * r, huber * (a - 0.5 * huber)) * c
     count = valid.flatten(1).sum(1)
-    cost = rho.flatten(1).sum(1) / c.flatten(1).sum(1).clamp_min(1e-9) + _prior_cost(ab, prior)
+    cost = rho.flatten(1).sum(1) / c.flatten(1).sum(1).clamp_min(1e-9) + _prior_cost(ab, _prior(settings))
     return r, w, samples[:, 1:], X_j, valid, count, cost
 
 
-def _finest_cost(I_0, I_j, Z, K, T, ab, huber, prior=None, pixel_weights=None, tukey=None):
+def _finest_cost(I_0, I_j, Z, K, T, ab, settings: PhotometricRefinement, pixel_weights=None):
     """The robust cost at the input size."""
     no_grads = torch.zeros_like(I_j)[:, None].expand(-1, 2, -1, -1)
-    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, huber, prior, pixel_weights, tukey)[-1]
+    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, settings, pixel_weights)[-1]
 
 
 def uncertainty_weights(uncertainty: torch.Tensor) -> torch.Tensor:
@@ -244,7 +252,7 @@ def refine_poses_photometric(
         sizes.append((h // 2, w // 2))
     dim = 8 if settings.brightness else 6  # the pose, then the brightness change (a, b)
     # the costs are means over pixels and the normal equations sums: the prior enters them per pixel
-    prior = settings.brightness_prior if settings.brightness else None
+    prior = _prior(settings)
     eye = torch.eye(dim, dtype=dt, device=images.device)
     if prior is not None:
         inv_var = torch.tensor([1 / prior[0] ** 2, 1 / prior[1] ** 2], dtype=dt, device=images.device)
@@ -258,7 +266,7 @@ def refine_poses_photometric(
         # mean 1, so that the brightness prior weighs as much against the pixels as without weights
         weight_map = weights.to(dt) / weights.to(dt).flatten(1).mean(1)[:, None, None]
         weight_map = weight_map[:, None].expand(B, E, H, W).reshape(B * E, H, W)
-    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map, settings.tukey)
+    cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings, weight_map)
     for size in reversed(sizes):
         if size == (H, W):
             I0_l, Ij_l, Z_l, K_l, weights_l = I_0, I_j, Z, K, weight_map
@@ -273,8 +281,7 @@ def refine_poses_photometric(
         points_0 = backproject(Z_l, K_l)
         key = I0_l.reshape(B * E, -1, 1)
         lam = torch.full((B * E,), settings.damping, dtype=dt, device=images.device)
-        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings.huber, prior, weights_l,
-                             settings.tukey)
+        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings, weights_l)
         usable = current[5] >= settings.min_pixels
         for _ in range(settings.iterations):
             r, w, gj, X_j, _, count, cost = current
@@ -297,8 +304,7 @@ def refine_poses_photometric(
                                torch.zeros_like(step))
             T_try = se3_exp(step[:, :6]) @ T
             ab_try = ab + step[:, 6:] if settings.brightness else ab
-            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings.huber, prior, weights_l,
-                               settings.tukey)
+            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings, weights_l)
             # a step is kept where it lowers the robust cost over a comparable set of pixels
             better = (trial[-1] < cost) & (trial[5] >= 0.5 * count) & usable
             T = torch.where(better[:, None, None], T_try, T)
@@ -307,7 +313,7 @@ def refine_poses_photometric(
             current = tuple(torch.where(_expand(better, t), t, c) for t, c in zip(trial, current))
     # the coarse levels minimise their own costs: a neighbour that ends worse off at the input
     # size than it started keeps the pose it was given
-    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings.huber, prior, weight_map, settings.tukey)
+    cost_after = _finest_cost(I_0, I_j, Z, K, T, ab, settings, weight_map)
     worse = ~(cost_after <= cost_before)
     T = torch.where(worse[:, None, None], T0, T)
     ab = torch.where(worse[:, None], torch.zeros_like(ab), ab)

@@ -309,32 +309,29 @@ class DeepV2cD(nn.Module):
         net_clip, net_K = clip, K
         if resized:
             net_clip, net_K = _resize_clip(clip, size, net_size), resize_intrinsics(K, size, net_size)
-        # larger input: the poses are aligned at up to config.refinement_scale x the network's size
-        ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
-        at_net_size = ref_size == net_size
 
         was_training = self.training
         self.eval()
         try:
             with torch.inference_mode():
                 out = self.forward(net_clip, net_K, iterations=iterations, mode=mode, precision=precision,
-                                   intermediate=False,
-                                   refinement=PhotometricRefinement() if refine_poses and at_net_size else None)
+                                   intermediate=False)
                 d = out.depth[-1]
-                if refine_poses and not at_net_size:
-                    up = lambda x: None if x is None else _resize_maps(x, ref_size)  # noqa: E731
-                    sigma_ref = up(d.sigma) if self.config.sigma_weighted_refinement else None
-                    out.motion[-1].poses.append(align_poses(
-                        _resize_clip(clip, size, ref_size), up(d.depth), sigma_ref, out.final_poses,
-                        resize_intrinsics(K, size, ref_size), PhotometricRefinement(),
-                        extra_levels(ref_size, net_size)))
+                if refine_poses:  # through the final depth, at up to refinement_scale x the network's size
+                    ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
+                    ref_clip = net_clip if ref_size == net_size else _resize_clip(clip, size, ref_size)
+                    sigma = d.sigma if self.config.sigma_weighted_refinement else None
+                    refined = align_poses(ref_clip, _resize_maps(d.depth, ref_size), _resize_maps(sigma, ref_size),
+                                          out.final_poses, resize_intrinsics(K, size, ref_size),
+                                          PhotometricRefinement(), extra_levels(ref_size, net_size))
+                    out.motion[-1].poses.append(refined)
         finally:
             self.train(was_training)
 
         scale = self.config.depth_scale
 
         def back(x: torch.Tensor | None) -> torch.Tensor | None:
-            return x if x is None or not resized else _resize_maps(x, size)
+            return _resize_maps(x, size) if resized else x
 
         poses_net = scale_translation(out.final_poses, 1.0 / scale)
         poses = torch.empty_like(poses_net)
@@ -438,6 +435,8 @@ def _resize_clip(clip: torch.Tensor, size: tuple[int, int], to: tuple[int, int])
                          antialias=True).view(B, N, 3, *to).clamp(0, 255)
 
 
-def _resize_maps(x: torch.Tensor, to: tuple[int, int]) -> torch.Tensor:
-    """``[B, h, w]`` -> ``[B, *to]``, bilinear."""
+def _resize_maps(x: torch.Tensor | None, to: tuple[int, int]) -> torch.Tensor | None:
+    """``[B, h, w]`` -> ``[B, *to]``, bilinear (None and maps of that size as they are)."""
+    if x is None or tuple(x.shape[-2:]) == tuple(to):
+        return x
     return F.interpolate(x[:, None], size=to, mode="bilinear", align_corners=False)[:, 0]

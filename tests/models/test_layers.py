@@ -143,6 +143,27 @@ def test_folded_weights_follow_parameter_and_statistic_changes():
     torch.testing.assert_close(after, reference, rtol=1e-5, atol=1e-5)
 
 
+def test_layers_made_under_inference_mode_fold_and_follow_changes():
+    # a model built or loaded under torch.inference_mode has parameters without a version counter:
+    # the fold must still run, give the unfolded outputs and see in-place changes
+    gen = torch.Generator().manual_seed(6)
+    x = torch.randn(1, 8, 4, 8, 8, generator=gen)
+    with torch.inference_mode():
+        torch.manual_seed(0)
+        hg = Hourglass(8, levels=1, expand=4, dims=3).eval()
+        _randomise_batch_norms(hg, gen)
+        before = hg(x)
+        hg.res1.conv.weight.mul_(0.5)
+        after = hg(x)
+    with torch.no_grad():
+        torch.manual_seed(0)
+        plain = Hourglass(8, levels=1, expand=4, dims=3).eval()
+        plain.load_state_dict(hg.state_dict())
+    reference = plain(x).detach()  # gradients on: the unfolded layers
+    assert not torch.allclose(before, after, atol=1e-3)
+    torch.testing.assert_close(after, reference, rtol=1e-5, atol=1e-5)
+
+
 def test_folded_weights_under_bf16_autocast_match_the_unfolded_bf16_path():
     gen = torch.Generator().manual_seed(5)
     hg = Hourglass(16, levels=2, expand=8, dims=3)

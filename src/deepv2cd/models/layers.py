@@ -238,9 +238,12 @@ def _folded_weights(conv: nn.Module, norm: nn.Module, device: torch.device):
     dtype = _autocast_dtype(device)
     # every tensor the folded weights are made of, by storage and version: any change remakes them
     sources = [*conv.parameters(), *norm.parameters(), *norm.buffers()]
-    key = (dtype, tuple((t.data_ptr(), t._version) for t in sources))
+    # tensors made under torch.inference_mode (a model loaded there) have no version counter, so
+    # a change to them could not be seen: fold them anew at every call instead of caching
+    cached = not any(t.is_inference() for t in sources)
+    key = (dtype, tuple((t.data_ptr(), t._version) for t in sources)) if cached else None
     cache = conv.__dict__.get("_folded")
-    if cache is not None and cache[0] == key:
+    if cached and cache is not None and cache[0] == key:
         return cache[1]
     affine = batch_norm_affine(norm)
     if affine is None:
@@ -251,7 +254,8 @@ def _folded_weights(conv: nn.Module, norm: nn.Module, device: torch.device):
     bias = t if conv.bias is None else conv.bias * s + t
     if dtype is not None:  # cast once here, not by autocast at every call
         weight, bias = weight.to(dtype), bias.to(dtype)
-    conv.__dict__["_folded"] = (key, (weight, bias))
+    if cached:
+        conv.__dict__["_folded"] = (key, (weight, bias))
     return weight, bias
 
 

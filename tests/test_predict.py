@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -515,3 +516,100 @@ def test_model_names_and_the_depth_range_warning(tmp_path, capsys):
     assert "70 % of the predicted depth lies at the ends" in message and "--model indoor" in message
     assert range_warning([{"stats": {"at_range_ends": 0.2}}], driving, cfg) is None
     assert "--checkpoint with a model" in range_warning(piled, tmp_path / "mine", cfg)
+
+
+# --- known poses -------------------------------------------------------------------------------------
+
+
+def test_known_poses_give_the_depth_network_those_poses_and_come_back(tiny_checkpoint):
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(tiny_checkpoint).eval()
+    g = torch.Generator().manual_seed(1)
+    images = torch.rand(1, 4, 3, 32, 96, generator=g) * 255
+    K = torch.tensor([[60.0, 60.0, 47.5, 15.5]])
+    G = trajectory(4, seed=5)
+    pred = model.predict(images, K, poses=G, keyframe=2, precision="fp32")
+    # the poses returned are the ones given, relative to the keyframe, in the caller's order
+    assert torch.allclose(pred.poses[0].double(), G @ se3_inverse(G[2]), atol=1e-5)
+    # the depth is the depth network's with those poses (keyframe first, metres)
+    order = [2, 0, 1, 3]
+    ref = model.depth_only(images[:, order], (G @ se3_inverse(G[2]))[None, order].float(), K)
+    torch.testing.assert_close(pred.depth, ref.depth[-1].depth / model.config.depth_scale, rtol=1e-4, atol=1e-4)
+    own = model.predict(images, K, keyframe=2, precision="fp32")
+    assert not torch.allclose(own.depth, pred.depth, atol=1e-3)
+    # the same motion seen from another world frame gives the same depth
+    moved = G @ se3_exp(torch.tensor([0.3, -2.0, 5.0, 0.1, 0.2, -0.3], dtype=torch.float64))
+    torch.testing.assert_close(model.predict(images, K, poses=moved, keyframe=2, precision="fp32").depth,
+                               pred.depth, rtol=1e-4, atol=1e-4)
+
+
+def test_bad_known_poses_are_one_clear_error(tiny_checkpoint):
+    from deepv2cd.models import DeepV2cD
+
+    model = DeepV2cD.from_pretrained(tiny_checkpoint).eval()
+    images, K = torch.rand(1, 3, 3, 32, 96) * 255, torch.tensor([60.0, 60.0, 47.5, 15.5])
+    skewed = trajectory(3).clone()
+    skewed[1, 0, 0] = 1.5
+    cases = [(trajectory(4), "expected [3, 4, 4]"), (skewed, "rigid motions"),
+             (torch.full((3, 4, 4), float("nan")), "finite")]
+    for poses, message in cases:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            model.predict(images, K, poses=poses)
+    with pytest.raises(ValueError, match="poses are given"):
+        model.predict(images, K, poses=trajectory(3), refine_poses=True)
+
+
+def test_predict_with_a_pose_file_keeps_its_trajectory(tmp_path, fake_checkpoint, capsys):
+    from deepv2cd.io import save_poses_kitti, save_poses_tum
+
+    G = trajectory(12, seed=4)
+    inp = write_frames(tmp_path / "seq", 12)
+    model = KnownPosesModel()
+    save_poses_kitti(tmp_path / "poses.txt", G)
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", fake_checkpoint(model), "--input", str(inp), "--out", str(out),
+                 "--frames", "5", "--stride", "2", "--every", "2", "--poses", str(tmp_path / "poses.txt"),
+                 "--no-progress"]) == 0
+    used = G[::2]  # --every 2: frames 0, 2, ..., 10
+    assert torch.allclose(read_poses_kitti(out / "trajectory_kitti.txt"), used @ se3_inverse(used[0]), atol=1e-6)
+    # each window got the poses of its own frames (file i has pose i)
+    assert model.given and all(torch.allclose(given.double(), G[idx], atol=1e-6) for idx, given in model.given)
+    summary = json.loads((out / "summary.json").read_text())["options"]
+    assert summary["pose_refinement"] is False and summary["poses"].startswith("given: ")
+    # a TUM file reads the same
+    save_poses_tum(tmp_path / "poses_tum.txt", G)
+    out2 = tmp_path / "out_tum"
+    assert main(["predict", "--checkpoint", fake_checkpoint(KnownPosesModel()), "--input", str(inp), "--out",
+                 str(out2), "--poses", str(tmp_path / "poses_tum.txt"), "--no-progress"]) == 0
+    assert torch.allclose(read_poses_kitti(out2 / "trajectory_kitti.txt"), G @ se3_inverse(G[0]), atol=1e-6)
+    # bad pose files: one line each, nothing written
+    (tmp_path / "short.txt").write_text("\n".join((tmp_path / "poses.txt").read_text().splitlines()[:8]) + "\n")
+    (tmp_path / "cols.txt").write_text("1 2 3 4 5\n")
+    cases = [(["--poses", str(tmp_path / "short.txt")], "8 poses for the 12 frames"),
+             (["--poses", str(tmp_path / "cols.txt")], "expected 12 numbers a line"),
+             (["--poses", str(tmp_path / "none.txt")], "no such file"),
+             (["--poses", str(tmp_path / "poses.txt"), "--refine-poses"], "--refine-poses and --global do not apply")]
+    for extra, message in cases:
+        capsys.readouterr()
+        bad = tmp_path / "bad"
+        assert main(["predict", "--checkpoint", fake_checkpoint(KnownPosesModel()), "--input", str(inp),
+                     "--out", str(bad), "--no-progress", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert message in err[-1] and "Traceback" not in "".join(err) and not bad.exists()
+
+
+class KnownPosesModel(FakeModel):
+    """A fake that takes known poses and returns them relative to the keyframe, recording each call's."""
+
+    def __init__(self):
+        super().__init__()
+        self.given = []
+
+    def predict(self, images, intrinsics, iterations=None, keyframe=0, mode="keyframe", poses=None):
+        out = super().predict(images, intrinsics, iterations, keyframe, mode)
+        ids = (torch.as_tensor(images)[:, :, 0, 0, 0] / 10).round().long()
+        for b in range(len(poses)):
+            self.given.append((ids[b].tolist(), poses[b]))  # the frames' file indices, the poses given
+            out.poses[b] = (poses[b] @ se3_inverse(poses[b, keyframe])).float()
+        return out

@@ -135,7 +135,8 @@ def _batches(windows: Sequence[Window], batch_size: int) -> Iterator[list[Window
 
 def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Window], iterations: int | None = None,
                 mode: str = "keyframe", batch_size: int = 1, progress: bool = False,
-                precision: str = "auto", refine_poses: bool | None = None) -> Iterator[KeyframeResult]:
+                precision: str = "auto", refine_poses: bool | None = None,
+                poses: torch.Tensor | None = None) -> Iterator[KeyframeResult]:
     """Run ``model.predict`` on every window, yielding results as they come (long videos stream).
 
     Args:
@@ -151,6 +152,8 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` (see :meth:`~deepv2cd.DeepV2cD.predict`).
         refine_poses: photometric pose refinement on or off (None: the model's setting; see
             :meth:`~deepv2cd.DeepV2cD.predict`).
+        poses: known world-to-camera poses of every frame ``[T, 4, 4]`` in metres (None: the
+            model's own): each window's depth is predicted with them, and its poses are these.
     """
     from tqdm.auto import tqdm
 
@@ -161,10 +164,21 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
     load = frames.images if hasattr(frames, "images") else (lambda idx: frames[list(idx)])
     K = torch.as_tensor(intrinsics, dtype=torch.float32).reshape(4)
     extra = predict_options(model, precision, refine_poses)
+    if poses is not None:
+        if "poses" not in inspect.signature(model.predict).parameters:
+            raise ValueError(f"poses: {type(model).__name__}.predict takes no known poses")
+        if mode == "global":
+            raise ValueError("mode: the poses are given, there is no pose graph to optimise ('global')")
+        poses = torch.as_tensor(poses, dtype=torch.float64)
+        last = max(max(w.indices) for w in windows)
+        if poses.dim() != 3 or poses.shape[1:] != (4, 4) or len(poses) <= last:
+            raise ValueError(f"poses: expected [T, 4, 4] with T > {last} (one per frame), got {list(poses.shape)}")
     bar = tqdm(total=len(windows), desc="predict", unit="keyframe", disable=not progress, leave=False)
     try:
         for batch in _batches(windows, batch_size):
             images = torch.stack([load(w.indices) for w in batch])
+            if poses is not None:
+                extra["poses"] = torch.stack([poses[list(w.indices)] for w in batch])
             with torch.no_grad():
                 pred = model.predict(images, K.expand(len(batch), 4), iterations=iterations,
                                      keyframe=batch[0].position, mode=mode, **extra)
@@ -311,7 +325,7 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,
                      progress: bool = False, keep_results: bool = False, precision: str = "auto",
-                     refine_poses: bool | None = None) -> dict:
+                     refine_poses: bool | None = None, poses: torch.Tensor | None = None) -> dict:
     """Run every window and write all outputs (see :mod:`deepv2cd.io.outputs`) into ``out_dir``.
 
     Keyframes are written as they are predicted, so a long video never holds more than one batch of
@@ -319,7 +333,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
 
     Args:
         model, frames, intrinsics, windows, iterations, mode, batch_size, progress, precision,
-            refine_poses: as for :func:`run_windows`.
+            refine_poses, poses: as for :func:`run_windows` (with known poses the trajectory is
+            theirs, moved to the first frame).
         out_dir: an existing folder (the command line builds it under a temporary name).
         names: every frame's name; timestamps: every frame's time in seconds.
         keep: percentage of the most certain pixels kept in the point clouds.
@@ -336,7 +351,7 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
     cfg = getattr(model, "config", None)
     for result in run_windows(model, frames, intrinsics, windows, iterations=iterations, mode=mode,
                               batch_size=batch_size, progress=progress, precision=precision,
-                              refine_poses=refine_poses):
+                              refine_poses=refine_poses, poses=poses):
         entries.append(write_keyframe(out_dir, result, intrinsics, names, timestamps, keep=keep,
                                       binary_ply=binary_ply))
         if hasattr(cfg, "min_depth") and hasattr(cfg, "max_depth"):

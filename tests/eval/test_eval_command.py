@@ -116,3 +116,16 @@ def test_existing_output_is_refused(tmp_path, capsys, checkpoint):
                                     "--out", str(out)])
     assert "not empty" in line
     assert (out / "metrics.json").read_text() == "{}"
+
+
+def test_eval_with_known_poses(checkpoint, tmp_path, capsys):
+    _needs("deepv2cd.data.synthdrive", "SynthDrive")
+    out = tmp_path / "known"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--limit", "2", "--out", str(out),
+                 "--no-report", "--no-progress", "--known-poses"]) == 0
+    known = json.loads((out / "metrics.json").read_text())
+    assert known["protocol"]["poses_given"] == "ground truth" and known["poses"] == {}
+    assert "poses given: ground truth" in capsys.readouterr().out
+    err = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--out",
+                                   str(tmp_path / "x"), "--known-poses", "--refine-poses"])
+    assert "--refine-poses does not apply" in err

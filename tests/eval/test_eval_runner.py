@@ -222,3 +222,35 @@ def test_failures_leave_no_output(tmp_path, monkeypatch):
     with pytest.raises(FileExistsError, match="not empty"):
         evaluate(model, ListData([_clip(0)]), "synthdrive", out, progress=False)
     assert model.calls == []
+
+
+class KnownPosesModel(FakeModel):
+    """Exact depth when it is given the clip's true poses, the FakeModel's otherwise."""
+
+    def __init__(self):
+        super().__init__()
+        self.given = []
+
+    def predict(self, images, intrinsics, iterations=5, poses=None):
+        out = super().predict(images, intrinsics, iterations)
+        if poses is not None:
+            self.given.append(poses)
+            out.depth = (images[:, 0, 0] / 2).float()
+        return out
+
+
+def test_known_poses_give_each_clip_its_true_poses_and_drop_the_pose_errors():
+    clips = [_clip(i) for i in range(3)]
+    model = KnownPosesModel()
+    results = evaluate(model, ListData(clips), "synthdrive", None, progress=False, known_poses=True)
+    assert len(model.given) == 3 and all(torch.equal(g[0], c.poses) for g, c in zip(model.given, clips))
+    assert results["depth"]["abs_rel"] < 1e-6 and results["poses"] == {}
+    assert results["protocol"]["poses_given"] == "ground truth" and results["protocol"]["pose_refinement"] == "none"
+    plain = evaluate(KnownPosesModel(), ListData(clips), "synthdrive", None, progress=False)
+    assert plain["depth"]["abs_rel"] > 0.05 and plain["poses"] and plain["protocol"]["poses_given"] is None
+    with pytest.raises(ValueError, match="takes no known poses"):
+        evaluate(FakeModel(), ListData(clips), "synthdrive", None, progress=False, known_poses=True)
+    no_poses = _clip(0)
+    no_poses.meta["poses_valid"] = False
+    with pytest.raises(ValueError, match="has no ground-truth poses"):
+        evaluate(KnownPosesModel(), ListData([no_poses]), "synthdrive", None, progress=False, known_poses=True)

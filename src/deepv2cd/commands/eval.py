@@ -62,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
+    p.add_argument("--known-poses", action="store_true",
+                   help="give the model the ground-truth poses: the depth with known poses (DeepV2D's "
+                        "'with ground-truth poses' rows); no pose errors")
     p.add_argument("--compile", action="store_true",
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--no-report", action="store_true", help="write metrics.json only")
@@ -179,6 +182,8 @@ def run(args) -> int:
             raise ValueError(f"--{opt}: expected a positive integer, got {value}")
     if args.samples < 0:
         raise ValueError(f"--samples: expected 0 or more, got {args.samples}")
+    if args.known_poses and args.refine_poses:
+        raise ValueError("--known-poses: the poses are given; --refine-poses does not apply")
     stem = checkpoint_stem(args.checkpoint)
     out = args.out or f"eval_{args.data}"
     _check_out_dir(out, args.overwrite)
@@ -205,9 +210,10 @@ def run(args) -> int:
     results = evaluate(model, dataset, protocol, out, limit=args.limit, iterations=args.iterations, device=device,
                        report=not args.no_report, samples=args.samples, progress=not args.no_progress,
                        model_info=model_description(model, str(stem)), run_info=run_info,
-                       overwrite=args.overwrite, precision=args.precision, refine_poses=args.refine_poses)
+                       overwrite=args.overwrite, precision=args.precision, refine_poses=args.refine_poses,
+                       known_poses=args.known_poses)
     print(main_table(results))
-    if args.data == "tum-rgbd" and not args.no_trajectory:
+    if args.data == "tum-rgbd" and not args.no_trajectory and not args.known_poses:
         _trajectories(model, dataset, Path(out), args)
     print(f"\nwrote {Path(out) / 'metrics.json'}" + ("" if args.no_report else f" and {Path(out) / 'report.html'}"),
           file=sys.stderr)

@@ -20,6 +20,9 @@ model's input size and the intrinsics scaled with them; with the pose refinement
 models) they are read at up to twice that size, where the poses are aligned, and the maps are
 written at that size.
 
+Known poses (--poses: GPS/IMU, lidar odometry, a KITTI odometry or TUM file, one pose per input
+frame) replace the model's: the depth is predicted with them, in metres.
+
 Intrinsics (fx fy cx cy, pixels of the original frames): --intrinsics, else intrinsics.txt in the
 folder (beside a video: <name>.intrinsics.txt or intrinsics.txt), else a guess fx = fy = 1.2 W with
 the principal point at the centre (a warning says so).
@@ -33,7 +36,8 @@ EXAMPLE = """\
 examples:
   deepv2cd predict --input ../shared/data/real/kitti_0 --out kitti_0_out
   deepv2cd predict --input drive.mp4 --intrinsics 721.5,721.5,609.6,172.9 --frames 5 --stride 2 \\
-      --every 3 --keep 80 --out drive_out"""
+      --every 3 --keep 80 --out drive_out
+  deepv2cd predict --input drive_frames/ --poses drive_poses_kitti.txt --out drive_depth"""
 
 # The shipped models by name (--model): what each is for, and the other to suggest when a scene
 # falls outside its depth range.
@@ -82,6 +86,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
+    p.add_argument("--poses", default=None,
+                   help="known camera poses, one per input frame in order (GPS/IMU, lidar odometry): a KITTI "
+                        "odometry file (12 numbers a line) or a TUM trajectory (timestamp tx ty tz qx qy qz qw), "
+                        "camera-to-world, metres; the depth is predicted with them, the model's own poses and "
+                        "the pose refinement are not used")
     p.add_argument("--compile", action="store_true",
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
@@ -204,6 +213,36 @@ def read_size(args, cfg, refine: bool) -> tuple[int, int]:
     return refinement_size(original, net, scale)
 
 
+def read_known_poses(path: str, folder):
+    """``--poses``: world-to-camera poses ``[T, 4, 4]`` of the frames read (after ``--every`` and
+    ``--max-frames``), from a KITTI odometry or TUM file with one pose per input frame."""
+    from ..io.poses import read_poses_kitti, read_poses_tum
+    from ..models.inputs import as_poses
+
+    file = Path(path)
+    if not file.is_file():
+        raise FileNotFoundError(f"--poses {path}: no such file")
+    lines = [ln.split() for ln in file.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise ValueError(f"--poses {path}: no poses in the file")
+    columns = len(lines[0])
+    if columns not in (8, 12):
+        raise ValueError(f"--poses {path}: expected 12 numbers a line (KITTI odometry) or 8 (TUM: timestamp tx ty "
+                         f"tz qx qy qz qw), got {columns}")
+    poses = read_poses_kitti(file) if columns == 12 else read_poses_tum(file)[1]
+    source = folder.source_frames
+    if source is not None and len(poses) != source:
+        raise ValueError(f"--poses {path}: {len(poses)} poses for the {source} frames of {folder.path} "
+                         "(one pose per frame, in order)")
+    used = [i * folder.step for i in range(len(folder))]
+    if used[-1] >= len(poses):
+        raise ValueError(f"--poses {path}: {len(poses)} poses, but frame {used[-1]} of the input is used")
+    try:
+        return as_poses(poses[used], 1, len(used))[0]
+    except ValueError as exc:
+        raise ValueError(f"--poses {path}: {exc}") from None
+
+
 def model_summary(model, checkpoint: str, trained: bool) -> dict:
     """The model's part of ``summary.json``: weights, whether trained, the config and the training record."""
     cfg = model.config
@@ -230,6 +269,8 @@ def run(args) -> int:
         raise ValueError(f"--frames: a window needs at least 2 frames, got {args.frames}")
     if not 0.0 <= args.keep <= 100.0:
         raise ValueError(f"--keep: expected a percentage in [0, 100], got {args.keep}")
+    if args.poses is not None and (args.refine_poses or args.global_mode):
+        raise ValueError("--poses: the poses are given; --refine-poses and --global do not apply")
     checkpoint = resolve_model(args.model, args.checkpoint)
     check_out(args.out, args.overwrite)
     device = pick_device(args.device)
@@ -238,7 +279,9 @@ def run(args) -> int:
     if args.compile:
         model.compile_networks()
     cfg = model.config
-    folder, notes = load_input(args, read_size(args, cfg, pose_refinement_used(model, args.refine_poses)))
+    refine = pose_refinement_used(model, args.refine_poses) and args.poses is None
+    folder, notes = load_input(args, read_size(args, cfg, refine))
+    known = None if args.poses is None else read_known_poses(args.poses, folder)
     total = len(folder)
     short_folder = not folder.is_video and total <= SINGLE_CLIP_MAX
     frames = args.frames or (total if short_folder else int(cfg.frames))
@@ -262,7 +305,7 @@ def run(args) -> int:
                                   iterations=args.iterations, mode=mode, keep=args.keep,
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
                                   progress=not args.no_progress, precision=precision,
-                                  refine_poses=args.refine_poses)
+                                  refine_poses=args.refine_poses, poses=known)
         warning = range_warning(result["keyframes"], checkpoint, cfg)
         if warning:
             print(f"warning: {warning}", file=sys.stderr)
@@ -281,7 +324,8 @@ def run(args) -> int:
                         "stride": "one clip" if len(windows) == 1 else (args.stride or max(1, frames // 2)),
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": mode,
                         "keep": args.keep, "precision": precision,
-                        "pose_refinement": pose_refinement_used(model, args.refine_poses)},
+                        "pose_refinement": refine,
+                        "poses": "given: " + str(Path(args.poses).resolve()) if known is not None else "model"},
             **result,
         }
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=1))

@@ -164,6 +164,8 @@ class ImageFolder:
         self._crop = bool(crop) and size is not None
         self.crop_box: tuple[int, int, int, int] | None = None  # (top, left, height, width) of the crop
         self.original_size: tuple[int, int] = (0, 0)
+        self.step = step
+        self.source_frames: int | None = None  # a folder's image files (a video's count is not known)
         if self.is_video:
             frames, self.names, self.fps = self._read_video(step, max_frames)
         else:
@@ -214,6 +216,7 @@ class ImageFolder:
     def _read_folder(self, step: int, max_frames: int | None) -> tuple[list[np.ndarray], list[str]]:
         files = sorted((p for p in self.path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
                         and not p.name.startswith(".")), key=lambda p: _natural_key(p.name))
+        self.source_frames = len(files)  # before step and max_frames: frame i is file i * step
         files = files[::step][:max_frames]
         if not files:
             raise ValueError(f"{self.path}: no image files ({', '.join(IMAGE_SUFFIXES)}) in this folder")

@@ -126,8 +126,9 @@ def protocol_summary(results: dict) -> str:
     p = results.get("protocol", {})
     crop = p.get("crop") or "none"
     order = "clamp→scale" if p.get("clamp_before_scaling") else "scale→clamp"
+    given = f" | poses given: {p['poses_given']}" if p.get("poses_given") else ""
     return (f"protocol: {p.get('name')} | crop {crop} | gt in ({p.get('min_depth')}, {p.get('max_depth')}) m | "
-            f"scaling {p.get('scaling')} ({order}) | per image, then mean | {results.get('count')} images")
+            f"scaling {p.get('scaling')} ({order}) | per image, then mean | {results.get('count')} images{given}")
 
 
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

@@ -14,6 +14,7 @@ is false (no ground-truth poses) or they are not finite. Sigma's calibration: :m
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 import math
 import os
@@ -25,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..utils.atomic import atomic_directory, atomic_write_text
+from ..utils.atomic import atomic_directory, atomic_write_text, json_ready
 from .calibration import CalibrationAccumulator
 from .metrics import align_prediction, compute_errors, evaluation_mask, mean_metrics
 from .poses import pose_errors, summarize_pose_errors
@@ -307,21 +308,6 @@ class _Accumulator:
         return out
 
 
-def _json_ready(value):
-    """Replace non-finite floats (not valid JSON) by None, tuples by lists, tensors by lists."""
-    if isinstance(value, torch.Tensor):
-        value = value.tolist()
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _check_out_dir(out_dir, overwrite: bool) -> None:
     path = Path(out_dir)
     if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
@@ -332,7 +318,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
              limit: int | None = None, iterations: int | None = None, device: str | torch.device = "cpu",
              report: bool = True, samples: int = 4, progress: bool = True, model_info: dict | None = None,
              run_info: dict | None = None, overwrite: bool = False, precision: str = "auto",
-             refine_poses: bool | None = None) -> dict:
+             refine_poses: bool | None = None, known_poses: bool = False) -> dict:
     """Evaluate ``model`` on ``dataset`` with ``protocol`` and write ``metrics.json`` (and a report).
 
     Args:
@@ -355,6 +341,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         precision: ``"auto"``, ``"fp32"`` or ``"bf16"`` for models whose ``predict`` takes it
             (:meth:`~deepv2cd.DeepV2cD.predict`); the precision used is written to ``metrics.json``.
         refine_poses: pose refinement on or off (None: the model's); written as ``protocol.pose_refinement``.
+        known_poses: give the model each clip's ground-truth poses (``predict(..., poses=...)``): the
+            depth with known poses, as DeepV2D's tables report it; no pose errors then.
 
     Returns:
         The ``metrics.json`` content: ``{"protocol", "depth", "regions", "sparsification",
@@ -393,6 +381,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     from ..predict import pose_refinement_label, predict_options
 
     options = predict_options(model, precision, refine_poses)
+    if known_poses and "poses" not in inspect.signature(model.predict).parameters:
+        raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
     if takes_precision:
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
@@ -404,6 +394,10 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
         kwargs = dict(options) if iterations is None else {"iterations": iterations, **options}
+        if known_poses:
+            if not clip.meta.get("poses_valid", True) or not torch.isfinite(clip.poses).all():
+                raise ValueError(f"known_poses: clip {i} ({_clip_name(clip.meta, i)}) has no ground-truth poses")
+            kwargs["poses"] = clip.poses[None].to(device)
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
         sample = acc.add(pred, clip)
@@ -415,11 +409,14 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
                          f"{protocol.max_depth}) m inside the evaluated region")
 
     results = acc.results()
+    if known_poses:  # the poses returned are the ones given
+        results["poses"] = {}
     proto = protocol.to_dict()
     proto.update({
         "iterations": iterations,
         "precision": precision if takes_precision else None,
-        "pose_refinement": pose_refinement_label(model, refine_poses),
+        "pose_refinement": "none" if known_poses else pose_refinement_label(model, refine_poses),
+        "poses_given": "ground truth" if known_poses else None,
         "frames": frames,
         "size": list(size) if size else None,
         "limit": limit,
@@ -438,7 +435,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         proto.update(run_info)
     results = {"protocol": proto, **results,
                "model": model_info if model_info is not None else model_description(model)}
-    results = _json_ready(results)
+    results = json_ready(results)
 
     if out_dir is not None:
         with atomic_directory(out_dir, overwrite=overwrite) as tmp:

@@ -18,15 +18,14 @@ import os
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from .._checks import check_intrinsics, check_shape
-from ..geometry import PhotometricRefinement, resize_intrinsics
+from ..geometry import PhotometricRefinement, resize_intrinsics, se3_inverse
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
 from .config import INFERENCE_SETTINGS, ModelConfig
 from .depth import DepthNetwork
-from .inputs import as_clip_images, as_intrinsics
+from .inputs import as_clip_images, as_intrinsics, as_poses, resize_clip, resize_maps
 from .motion import FlowOverride, MotionNetwork
 from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
 from .precision import autocast, resolve_precision
@@ -254,6 +253,7 @@ class DeepV2cD(nn.Module):
         resize: bool = True,
         precision: str = "auto",
         refine_poses: bool | None = None,
+        poses: Any = None,
     ) -> Prediction:
         """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
 
@@ -279,6 +279,10 @@ class DeepV2cD(nn.Module):
                 ``config.photometric_refinement`` (on in the shipped driving and indoor models).
                 Frames larger than the network's size are aligned at up to
                 ``config.refinement_scale`` (2) times it, through the depth and sigma resized.
+            poses: known world-to-camera poses of the frames in metres, ``[N, 4, 4]`` or
+                ``[B, N, 4, 4]`` (GPS/IMU, lidar odometry, motion capture): the depth network runs
+                once with them and the motion network and the refinement not at all; the depth
+                is then metric. The poses returned are these, relative to the keyframe.
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres, times ``config.sigma_calibration``),
@@ -295,10 +299,13 @@ class DeepV2cD(nn.Module):
             raise ValueError(f"iterations: expected a positive integer, got {iterations!r}")
         if mode not in ("keyframe", "global"):
             raise ValueError(f"mode: expected 'keyframe' or 'global', got {mode!r}")
-        if refine_poses is None:
-            refine_poses = self.config.photometric_refinement
-        if not isinstance(refine_poses, bool):
+        if refine_poses is not None and not isinstance(refine_poses, bool):
             raise ValueError(f"refine_poses: expected True, False or None, got {refine_poses!r}")
+        known = None if poses is None else as_poses(poses, B, N)
+        if known is not None and refine_poses:
+            raise ValueError("refine_poses: the poses are given (poses=...) and used as they are")
+        refine_poses = self.config.photometric_refinement if refine_poses is None else refine_poses
+        refine_poses = refine_poses and known is None
 
         order = [keyframe] + [i for i in range(N) if i != keyframe]
         device = next(self.parameters()).device
@@ -308,32 +315,39 @@ class DeepV2cD(nn.Module):
         resized = resize and size != net_size
         net_clip, net_K = clip, K
         if resized:
-            net_clip, net_K = _resize_clip(clip, size, net_size), resize_intrinsics(K, size, net_size)
+            net_clip, net_K = resize_clip(clip, size, net_size), resize_intrinsics(K, size, net_size)
 
         was_training = self.training
         self.eval()
         try:
             with torch.inference_mode():
-                out = self.forward(net_clip, net_K, iterations=iterations, mode=mode, precision=precision,
-                                   intermediate=False)
-                d = out.depth[-1]
+                if known is None:
+                    out = self.forward(net_clip, net_K, iterations=iterations, mode=mode, precision=precision,
+                                       intermediate=False)
+                    d, final = out.depth[-1], out.final_poses
+                else:  # relative to the keyframe, as the networks' own
+                    known = known[:, order].to(device)
+                    final = self._poses_in((known @ se3_inverse(known[:, :1])).to(net_clip.dtype))
+                    self._check_clip(net_clip, net_K)
+                    with autocast(precision, device):
+                        d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)
                 if refine_poses:  # through the final depth, at up to refinement_scale x the network's size
                     ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
-                    ref_clip = net_clip if ref_size == net_size else _resize_clip(clip, size, ref_size)
+                    ref_clip = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
                     sigma = d.sigma if self.config.sigma_weighted_refinement else None
-                    refined = align_poses(ref_clip, _resize_maps(d.depth, ref_size), _resize_maps(sigma, ref_size),
-                                          out.final_poses, resize_intrinsics(K, size, ref_size),
+                    refined = align_poses(ref_clip, resize_maps(d.depth, ref_size), resize_maps(sigma, ref_size),
+                                          final, resize_intrinsics(K, size, ref_size),
                                           PhotometricRefinement(), extra_levels(ref_size, net_size))
-                    out.motion[-1].poses.append(refined)
+                    final = refined
         finally:
             self.train(was_training)
 
         scale = self.config.depth_scale
 
         def back(x: torch.Tensor | None) -> torch.Tensor | None:
-            return _resize_maps(x, size) if resized else x
+            return resize_maps(x, size) if resized else x
 
-        poses_net = scale_translation(out.final_poses, 1.0 / scale)
+        poses_net = scale_translation(final, 1.0 / scale)
         poses = torch.empty_like(poses_net)
         poses[:, order] = poses_net  # back to the caller's frame order
         sigma = back(d.sigma)
@@ -425,18 +439,3 @@ class DeepV2cD(nn.Module):
 
 __all__ = ["DeepV2cD", "ModelOutput", "MotionOutput", "DepthOutput", "Prediction"]
 
-
-def _resize_clip(clip: torch.Tensor, size: tuple[int, int], to: tuple[int, int]) -> torch.Tensor:
-    """``[B, N, 3, *size]`` -> ``[B, N, 3, *to]``, bilinear and antialiased, in [0, 255]."""
-    B, N = clip.shape[:2]
-    if tuple(size) == tuple(to):
-        return clip
-    return F.interpolate(clip.flatten(0, 1), size=to, mode="bilinear", align_corners=False,
-                         antialias=True).view(B, N, 3, *to).clamp(0, 255)
-
-
-def _resize_maps(x: torch.Tensor | None, to: tuple[int, int]) -> torch.Tensor | None:
-    """``[B, h, w]`` -> ``[B, *to]``, bilinear (None and maps of that size as they are)."""
-    if x is None or tuple(x.shape[-2:]) == tuple(to):
-        return x
-    return F.interpolate(x[:, None], size=to, mode="bilinear", align_corners=False)[:, 0]

@@ -2,7 +2,8 @@
 
 Images may be torch tensors, numpy arrays or a list of per-frame arrays, uint8 or float in
 [0, 255], shaped ``[B, N, 3, H, W]``, ``[N, 3, H, W]`` or channels-last ``[N, H, W, 3]`` (and
-``[B, N, H, W, 3]``). Intrinsics are ``[4]`` or ``[B, 4]``.
+``[B, N, H, W, 3]``). Intrinsics are ``[4]`` or ``[B, 4]``; known poses ``[N, 4, 4]`` or
+``[B, N, 4, 4]``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from .._checks import check_intrinsics
 
@@ -85,3 +87,48 @@ def as_intrinsics(intrinsics: Any, batch: int) -> torch.Tensor:
         raise ValueError(f"intrinsics: expected [4] or [{batch}, 4] = [fx, fy, cx, cy], got shape {list(K.shape)}")
     check_intrinsics("intrinsics", K)
     return K.expand(batch, 4).contiguous()
+
+
+def as_poses(poses: Any, batch: int, frames: int) -> torch.Tensor:
+    """Known world-to-camera poses ``[N, 4, 4]`` or ``[B, N, 4, 4]`` -> ``[B, N, 4, 4]`` float64, checked.
+
+    Each must be a rigid motion: finite, last row ``0 0 0 1``, a rotation block with ``R R^T = I``
+    and ``det R = 1`` to within 1e-3 (poses written with six or more digits pass).
+
+    Example:
+        >>> as_poses(torch.eye(4).expand(3, 4, 4), batch=1, frames=3).shape
+        torch.Size([1, 3, 4, 4])
+    """
+    if isinstance(poses, (list, tuple)):
+        poses = np.asarray(poses, dtype=np.float64)
+    T = _as_float("poses", _to_tensor("poses", poses)).double()
+    if T.dim() == 3:
+        T = T[None]
+    if T.dim() != 4 or T.shape[1:] != (frames, 4, 4) or T.shape[0] not in (1, batch):
+        raise ValueError(f"poses: expected [{frames}, 4, 4] or [{batch}, {frames}, 4, 4] world-to-camera poses "
+                         f"(one per frame), got shape {list(T.shape)}")
+    if not torch.isfinite(T).all():
+        raise ValueError("poses: expected finite values")
+    R = T[..., :3, :3]
+    eye = torch.eye(3, dtype=T.dtype)
+    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=T.dtype)
+    if ((R @ R.transpose(-1, -2) - eye).abs().amax() > 1e-3 or (torch.linalg.det(R) - 1).abs().amax() > 1e-3
+            or (T[..., 3, :] - bottom).abs().amax() > 1e-6):
+        raise ValueError("poses: expected rigid motions (a rotation block and a last row 0 0 0 1)")
+    return T.expand(batch, frames, 4, 4).contiguous()
+
+
+def resize_clip(clip: torch.Tensor, size: tuple[int, int], to: tuple[int, int]) -> torch.Tensor:
+    """``[B, N, 3, *size]`` -> ``[B, N, 3, *to]``, bilinear and antialiased, in [0, 255]."""
+    B, N = clip.shape[:2]
+    if tuple(size) == tuple(to):
+        return clip
+    return F.interpolate(clip.flatten(0, 1), size=to, mode="bilinear", align_corners=False,
+                         antialias=True).view(B, N, 3, *to).clamp(0, 255)
+
+
+def resize_maps(x: torch.Tensor | None, to: tuple[int, int]) -> torch.Tensor | None:
+    """``[B, h, w]`` -> ``[B, *to]``, bilinear (None and maps of that size as they are)."""
+    if x is None or tuple(x.shape[-2:]) == tuple(to):
+        return x
+    return F.interpolate(x[:, None], size=to, mode="bilinear", align_corners=False)[:, 0]

@@ -7,6 +7,7 @@ moved into place with ``os.replace``, which is atomic on POSIX and Windows.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import tempfile
@@ -162,3 +163,16 @@ def atomic_directory(path: str | os.PathLike, overwrite: bool = False) -> Iterat
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, path)
+
+
+def json_ready(value):
+    """Replace non-finite floats (not valid JSON) by None, tuples by lists, tensors by lists."""
+    if hasattr(value, "tolist") and not isinstance(value, (list, tuple)):  # tensors, arrays, numpy scalars
+        value = value.tolist()
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

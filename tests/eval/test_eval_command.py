@@ -129,3 +129,18 @@ def test_eval_with_known_poses(checkpoint, tmp_path, capsys):
     err = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--out",
                                    str(tmp_path / "x"), "--known-poses", "--refine-poses"])
     assert "--refine-poses does not apply" in err
+
+
+def test_eval_frames_sets_the_clip_length(checkpoint, tmp_path, capsys):
+    _needs("deepv2cd.data.synthdrive", "SynthDrive")
+    out = tmp_path / "two"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--limit", "1", "--out", str(out),
+                 "--no-report", "--no-progress", "--frames", "2"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["protocol"]["frames"] == 2 and len(metrics["poses"]["per_frame"]["rot_deg"]) == 1
+    capsys.readouterr()
+    for argv, message in ((["--frames", "1"], "--frames: a clip needs"),
+                          (["--data-option", "frames=3"], "use --frames")):
+        err = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--out",
+                                       str(tmp_path / "x"), *argv])
+        assert message in err

@@ -44,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=int, default=None, help="evaluate only the first K clips")
     p.add_argument("--no-trajectory", action="store_true",
                    help="tum-rgbd: skip the whole-sequence trajectory (ATE / RPE by evo, trajectory.json)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames per clip, keyframe included (>= 2; default: the model's, 5 for the shipped ones)")
     p.add_argument("--trajectory-frames", type=int, default=300,
                    help="tum-rgbd: frames of each sequence's trajectory, every stride-th (default 300)")
     p.add_argument("--data-option", action="append", default=[], metavar="KEY=VALUE",
@@ -180,6 +182,13 @@ def run(args) -> int:
         value = getattr(args, opt)
         if value is not None and value < 1:
             raise ValueError(f"--{opt}: expected a positive integer, got {value}")
+    if args.frames is not None and args.frames < 2:
+        raise ValueError(f"--frames: a clip needs a keyframe and at least one other frame, got {args.frames}")
+    data_options = parse_data_options(args.data_option)
+    for key in ("frames", "size", "split"):
+        if key in data_options:
+            hint = " (use --frames)" if key == "frames" else ""
+            raise ValueError(f"--data-option {key}=...: set by eval itself{hint}")
     if args.samples < 0:
         raise ValueError(f"--samples: expected 0 or more, got {args.samples}")
     if args.known_poses and args.refine_poses:
@@ -200,7 +209,7 @@ def run(args) -> int:
     # The whole split is requested (loaders index lazily) so that its size can be reported; the
     # runner stops after --limit clips.
     request = DataRequest(name=args.data, root=args.root, split="test", split_file=args.split_file,
-                          frames=cfg.frames, size=(cfg.height, cfg.width), options=parse_data_options(args.data_option))
+                          frames=args.frames or cfg.frames, size=(cfg.height, cfg.width), options=data_options)
     try:
         dataset = build_dataset(request)
     except ImportError as exc:

@@ -176,3 +176,26 @@ def test_frames_are_resized_as_pillow_averages_them():
     board = torch.from_numpy(((np.indices((120, 160)).sum(0) % 2) * 255).astype(np.float32))[None]
     assert resize_antialiased(board, (24, 32)).sub(127.5).abs().max() < 2.0
     assert resize_bilinear(board, (24, 32)).sub(127.5).abs().max() > 100.0
+
+
+def test_eval_aligns_the_poses_of_large_tum_frames_at_twice_the_network_size(tmp_path):
+    # as deepv2cd predict does on real video: with the pose refinement on, frames larger than the
+    # network's input are read at up to refinement_scale (2) times its size, where the poses are
+    # aligned; the networks see their own size and the depth is scored at the native size
+    import json
+
+    from deepv2cd.cli import main
+    from deepv2cd.models import DeepV2cD, ModelConfig
+
+    torch.manual_seed(0)
+    weights = tmp_path / "tiny"
+    config = ModelConfig.preset("cpu").replace(height=32, width=64, iterations=1, frames=3)
+    DeepV2cD(config).save(weights)
+    seq = tmp_path / "rgbd_dataset_freiburg2_fixture"
+    write_tum_sequence(seq, frames=4, size=(96, 128))
+    for flag, size in (("--refine-poses", [64, 128]), ("--no-refine-poses", [32, 64])):
+        out = tmp_path / flag
+        assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq), "--limit", "1",
+                     "--out", str(out), "--no-report", "--no-progress", "--no-trajectory", flag]) == 0
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["protocol"]["size"] == size and metrics["calibration"]["pixels"] == 96 * 128 - 16

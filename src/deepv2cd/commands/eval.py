@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -154,6 +155,24 @@ def _trajectories(model, dataset, out: Path, args) -> None:
                                      for name, r in rows.items()]))
 
 
+def refinement_read_size(args, model, dataset) -> tuple[int, int]:
+    """The size to read the clips at: the network's, or for TUM RGB-D sequences with the pose
+    refinement on up to ``config.refinement_scale`` times it (never above the frames' own), where
+    ``predict`` then aligns the poses, as ``deepv2cd predict`` does on real video; the networks see
+    their own size either way and the depth is scored at the native size. Other loaders stay at the
+    network's size: the real KITTI stages trained on that loader's frames at that size."""
+    from ..models.refinement import refinement_size
+    from ..predict import pose_refinement_used
+
+    cfg = model.config
+    net = (int(cfg.height), int(cfg.width))
+    if (args.data != "tum-rgbd" or args.known_poses or len(dataset) == 0
+            or not pose_refinement_used(model, args.refine_poses)):
+        return net
+    native = tuple(dataset[0].meta["native_size"])
+    return refinement_size(native, net, float(cfg.refinement_scale))
+
+
 def parse_data_options(items: list[str]) -> dict:
     """``["poses_root=x", "clamp_to_split=true"]`` -> ``{"poses_root": "x", "clamp_to_split": True}`` (YAML values).
 
@@ -212,6 +231,9 @@ def run(args) -> int:
                           frames=args.frames or cfg.frames, size=(cfg.height, cfg.width), options=data_options)
     try:
         dataset = build_dataset(request)
+        size = refinement_read_size(args, model, dataset)
+        if size != request.size:
+            dataset = build_dataset(dataclasses.replace(request, size=size))
     except ImportError as exc:
         raise ValueError(f"--data {args.data}: its loader cannot be imported ({exc})") from None
     run_info = {"dataset": args.data, "root": args.root, "split": "test", "split_file": args.split_file}

@@ -556,8 +556,9 @@ def test_bad_known_poses_are_one_clear_error(tiny_checkpoint):
     for poses, message in cases:
         with pytest.raises(ValueError, match=re.escape(message)):
             model.predict(images, K, poses=poses)
-    with pytest.raises(ValueError, match="poses are given"):
-        model.predict(images, K, poses=trajectory(3), refine_poses=True)
+    for option in ({"refine_poses": True}, {"mode": "global"}):
+        with pytest.raises(ValueError, match="used as they are"):
+            model.predict(images, K, poses=trajectory(3), **option)
 
 
 def test_predict_with_a_pose_file_keeps_its_trajectory(tmp_path, fake_checkpoint, capsys):

@@ -302,8 +302,8 @@ class DeepV2cD(nn.Module):
         if refine_poses is not None and not isinstance(refine_poses, bool):
             raise ValueError(f"refine_poses: expected True, False or None, got {refine_poses!r}")
         known = None if poses is None else as_poses(poses, B, N)
-        if known is not None and refine_poses:
-            raise ValueError("refine_poses: the poses are given (poses=...) and used as they are")
+        if known is not None and (refine_poses or mode == "global"):
+            raise ValueError("poses: given poses are used as they are (no refine_poses, no global mode)")
         refine_poses = self.config.photometric_refinement if refine_poses is None else refine_poses
         refine_poses = refine_poses and known is None
 

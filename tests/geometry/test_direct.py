@@ -227,8 +227,8 @@ def test_tukeys_biweight_matches_its_closed_form():
     grads = torch.zeros(1, 2, 4, 8, dtype=torch.float64)
     T, ab = torch.eye(4, dtype=torch.float64)[None], torch.zeros(1, 2, dtype=torch.float64)
     c = 18.0
-    res, w, *_, cost = _residuals(I_0, I_0 + r, grads, points, T, ab, K,
-                                  PhotometricRefinement(brightness=False, tukey=c))
+    stacked = torch.cat([(I_0 + r)[:, None], grads], dim=1)  # the neighbour's image and its gradients
+    res, w, *_, cost = _residuals(I_0, stacked, points, T, ab, K, PhotometricRefinement(brightness=False, tukey=c))
     u2 = (r / c).clamp(-1, 1) ** 2
     assert torch.allclose(res, r) and torch.allclose(w, (1 - u2) ** 2)
     assert torch.allclose(cost, (c * c / 6 * (1 - (1 - u2) ** 3)).mean().reshape(1))
@@ -246,3 +246,30 @@ def test_tukeys_biweight_lets_a_region_that_moves_on_its_own_pull_less():
     assert (info["cost_after"] < info["cost_before"]).all()
     with pytest.raises(ValueError, match="tukey"):
         PhotometricRefinement(tukey=0.0)
+
+
+def test_photometric_jacobian_is_the_gradient_times_the_point_jacobians():
+    # the columns written out against dI/du J_u + dI/dv J_v of point_jacobians, and against finite
+    # differences of the projection under exp(xi)
+    from deepv2cd.geometry.camera import project, transform_points
+    from deepv2cd.geometry.direct import photometric_jacobian
+    from deepv2cd.geometry.solver import point_jacobians
+
+    g = torch.Generator().manual_seed(3)
+    X = torch.randn(2, 50, 3, generator=g, dtype=torch.float64)
+    X[..., 2] = X[..., 2].abs() * 4 + 1
+    grads = torch.randn(2, 50, 2, generator=g, dtype=torch.float64) * 20
+    K = torch.tensor([[100.0, 90.0, 60.0, 40.0], [50.0, 55.0, 30.0, 20.0]], dtype=torch.float64)
+    J = photometric_jacobian(X, grads, K)
+    ju, jv = point_jacobians(X, K)
+    torch.testing.assert_close(J, grads[..., :1] * ju + grads[..., 1:] * jv)
+    eps = 1e-6
+    for k in range(6):
+        xi = torch.zeros(2, 6, dtype=torch.float64)
+        xi[:, k] = eps
+        plus = project(transform_points(se3_exp(xi), X), K)
+        minus = project(transform_points(se3_exp(-xi), X), K)
+        duv = (plus - minus) / (2 * eps)  # [2, 50, 2]
+        torch.testing.assert_close(J[..., k], (duv * grads).sum(-1), rtol=1e-5, atol=1e-5)
+    out = torch.full((2, 50, 8), 7.0, dtype=torch.float64)
+    assert photometric_jacobian(X, grads, K, out=out) is out and (out[..., 6:] == 7).all()

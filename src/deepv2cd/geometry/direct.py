@@ -37,7 +37,6 @@ from kornia.filters import spatial_gradient
 from .._checks import check_intrinsics, check_shape
 from .camera import backproject, project, resize_intrinsics, transform_points
 from .se3 import se3_exp, se3_inverse
-from .solver import point_jacobians
 from .warp import sample
 
 
@@ -124,17 +123,19 @@ def _prior_cost(ab, prior):
     return 0.5 * ((ab[:, 0] / prior[0]) ** 2 + (ab[:, 1] / prior[1]) ** 2)
 
 
-def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, settings: PhotometricRefinement, pixel_weights=None):
+def _residuals(I_0, stacked, points_0, T, ab, K, settings: PhotometricRefinement, pixel_weights=None):
     """Residuals, robust weights, sampled gradients, points and costs of ``n`` edges at one level.
+
+    ``stacked [n, 3, H, W]`` is each neighbour's grey image and its two gradients, sampled together.
 
     ``ab [n, 2]`` is each edge's brightness change: the keyframe's grey level ``I`` is compared as
     ``(1 + a) I + b``; ``settings`` give the robust norm and the brightness prior.
     ``pixel_weights [n, h, w]`` (mean 1) weigh the keyframe's pixels; the cost is the weighted mean
     of the robust norm over the valid pixels.
     """
-    X_j = transform_points(T, points_0)
+    X_j = transform_points(T.to(points_0.dtype), points_0)
+    ab = ab.to(I_0.dtype)
     uv, in_front = project(X_j, K, return_valid=True)
-    stacked = torch.cat([I_j[:, None], grads_j], dim=1)  # [n, 3, H, W]: intensity, d/du, d/dv
     samples, inside = sample(stacked, uv, return_valid=True)
     valid = in_front & inside & (points_0[..., 2] > 0)
     r = samples[:, 0] - (1 + ab[:, 0, None, None]) * I_0 - ab[:, 1, None, None]
@@ -156,7 +157,41 @@ def _residuals(I_0, I_j, grads_j, points_0, T, ab, K, settings: PhotometricRefin
 def _finest_cost(I_0, I_j, Z, K, T, ab, settings: PhotometricRefinement, pixel_weights=None):
     """The robust cost at the input size."""
     no_grads = torch.zeros_like(I_j)[:, None].expand(-1, 2, -1, -1)
-    return _residuals(I_0, I_j, no_grads, backproject(Z, K), T, ab, K, settings, pixel_weights)[-1]
+    stacked = torch.cat([I_j[:, None], no_grads], dim=1)
+    return _residuals(I_0, stacked, backproject(Z, K), T, ab, K, settings, pixel_weights)[-1]
+
+
+def photometric_jacobian(points: torch.Tensor, grads: torch.Tensor, intrinsics: torch.Tensor,
+                         out: torch.Tensor | None = None) -> torch.Tensor:
+    """``dI/du J_u + dI/dv J_v``: the grey level's derivative under ``exp(xi) X``, ``xi = [v, w]``.
+
+    With ``(J_u, J_v)`` of :func:`~deepv2cd.geometry.solver.point_jacobians`, written out per
+    column (``a = g_u f_x / Z``, ``b = g_v f_y / Z``, ``x = X / Z``, ``y = Y / Z``):
+    ``[a, b, -(a x + b y), -a x y - b (1 + y^2), a (1 + x^2) + b x y, -a y + b x]`` (the last three
+    times Z), without the two per-pixel ``[6]`` rows and their sum.
+
+    Args:
+        points: ``[n, P, 3]`` in the neighbour's camera; grads: ``[n, P, 2]`` ``(dI/du, dI/dv)``;
+        intrinsics: ``[n, 4]``; out: an ``[n, P, >= 6]`` buffer whose first six columns are written.
+
+    Returns:
+        ``[n, P, 6]`` (or ``out``).
+    """
+    fx, fy = intrinsics[:, 0, None], intrinsics[:, 1, None]
+    X, Y, Z = points.unbind(-1)
+    inv_z = 1.0 / Z.clamp_min(1e-6)
+    x, y = X * inv_z, Y * inv_z
+    gu, gv = grads[..., 0] * fx, grads[..., 1] * fy  # the gradient times the focal length
+    a, b = gu * inv_z, gv * inv_z
+    if out is None:
+        out = points.new_empty(*points.shape[:-1], 6)
+    out[..., 0] = a
+    out[..., 1] = b
+    out[..., 2] = -(a * x + b * y)
+    out[..., 3] = -(gu * x * y + gv * (1 + y * y))
+    out[..., 4] = gu * (1 + x * x) + gv * x * y
+    out[..., 5] = gv * x - gu * y
+    return out
 
 
 def uncertainty_weights(uncertainty: torch.Tensor) -> torch.Tensor:
@@ -233,14 +268,15 @@ def refine_poses_photometric(
     check_intrinsics("intrinsics", intrinsics)
     check_shape("intrinsics", intrinsics, [B, 4])
 
-    # float64 throughout: the normal equations sum tens of thousands of squared grey levels
-    dt = torch.float64
+    # the pixels in float32 (sampling, residuals, Jacobians: the bulk of the work); the poses, the
+    # brightness unknowns and the 8 x 8 normal equations in float64
+    px, dt = torch.float32, torch.float64
     E = N - 1
-    g = grey(images.to(dt))  # [B, N, H, W]
+    g = grey(images.to(px))  # [B, N, H, W]
     I_0 = g[:, :1].expand(B, E, H, W).reshape(B * E, H, W)
     I_j = g[:, 1:].reshape(B * E, H, W)
-    Z = depth.to(dt)[:, None].expand(B, E, H, W).reshape(B * E, H, W)
-    K = intrinsics.to(dt)[:, None].expand(B, E, 4).reshape(B * E, 4)
+    Z = depth.to(px)[:, None].expand(B, E, H, W).reshape(B * E, H, W)
+    K = intrinsics.to(px)[:, None].expand(B, E, 4).reshape(B * E, 4)
     g0 = poses[:, :1].to(dt)
     T = (poses[:, 1:].to(dt) @ se3_inverse(g0)).reshape(B * E, 4, 4)
 
@@ -264,7 +300,7 @@ def refine_poses_photometric(
         if not torch.isfinite(weights).all() or (weights < 0).any() or not (weights.flatten(1).sum(1) > 0).all():
             raise ValueError("weights: expected finite values >= 0, not all zero in an image")
         # mean 1, so that the brightness prior weighs as much against the pixels as without weights
-        weight_map = weights.to(dt) / weights.to(dt).flatten(1).mean(1)[:, None, None]
+        weight_map = weights.to(px) / weights.to(px).flatten(1).mean(1)[:, None, None]
         weight_map = weight_map[:, None].expand(B, E, H, W).reshape(B * E, H, W)
     cost_before = _finest_cost(I_0, I_j, Z, K, T, ab, settings, weight_map)
     for size in reversed(sizes):
@@ -278,20 +314,22 @@ def refine_poses_photometric(
             K_l = resize_intrinsics(K, (H, W), size)
         # central differences (I(u+1) - I(u-1)) / 2, [n, 2, h, w]: d/du then d/dv
         grads = spatial_gradient(Ij_l[:, None], mode="diff", order=1, normalized=True)[:, 0]
+        stacked = torch.cat([Ij_l[:, None], grads], dim=1)  # [n, 3, h, w]: sampled together
         points_0 = backproject(Z_l, K_l)
-        key = I0_l.reshape(B * E, -1, 1)
+        # [n, P, dim + 1]: the Jacobian, then the residual, so that one product gives J^T W [J | r]
+        J = points_0.new_empty(B * E, size[0] * size[1], dim + 1)
+        if settings.brightness:  # dr/da = -I_0, dr/db = -1
+            J[..., 6] = -I0_l.reshape(B * E, -1)
+            J[..., 7] = -1.0
         lam = torch.full((B * E,), settings.damping, dtype=dt, device=images.device)
-        current = _residuals(I0_l, Ij_l, grads, points_0, T, ab, K_l, settings, weights_l)
+        current = _residuals(I0_l, stacked, points_0, T, ab, K_l, settings, weights_l)
         usable = current[5] >= settings.min_pixels
         for _ in range(settings.iterations):
             r, w, gj, X_j, _, count, cost = current
-            ju, jv = point_jacobians(X_j.reshape(B * E, -1, 3), K_l)
-            J = gj[:, 0].reshape(B * E, -1, 1) * ju + gj[:, 1].reshape(B * E, -1, 1) * jv  # [n, P, 6]
-            if settings.brightness:  # dr/da = -I_0, dr/db = -1
-                J = torch.cat([J, -key, -torch.ones_like(key)], dim=-1)
-            Jw = J * w.reshape(B * E, -1, 1)
-            Hm = Jw.transpose(1, 2) @ J  # [n, dim, dim]
-            rhs = (Jw * r.reshape(B * E, -1, 1)).sum(1)  # [n, dim]
+            photometric_jacobian(X_j.reshape(B * E, -1, 3), gj.flatten(2).transpose(1, 2), K_l, out=J)
+            J[..., dim] = r.reshape(B * E, -1)
+            JtWJr = ((J[..., :dim] * w.reshape(B * E, -1, 1)).transpose(1, 2) @ J).to(dt)  # [n, dim, dim + 1]
+            Hm, rhs = JtWJr[..., :dim], JtWJr[..., dim]
             if prior is not None:  # the prior's Gauss-Newton terms
                 Hm = Hm + torch.diag_embed(F.pad(count[:, None] * inv_var, (6, 0)))
                 rhs = rhs + F.pad(count[:, None] * ab * inv_var, (6, 0))
@@ -304,7 +342,7 @@ def refine_poses_photometric(
                                torch.zeros_like(step))
             T_try = se3_exp(step[:, :6]) @ T
             ab_try = ab + step[:, 6:] if settings.brightness else ab
-            trial = _residuals(I0_l, Ij_l, grads, points_0, T_try, ab_try, K_l, settings, weights_l)
+            trial = _residuals(I0_l, stacked, points_0, T_try, ab_try, K_l, settings, weights_l)
             # a step is kept where it lowers the robust cost over a comparable set of pixels
             better = (trial[-1] < cost) & (trial[5] >= 0.5 * count) & usable
             T = torch.where(better[:, None, None], T_try, T)

@@ -39,7 +39,7 @@ def align_poses(images: torch.Tensor, depth: torch.Tensor, sigma: torch.Tensor |
                  intrinsics: torch.Tensor, settings: PhotometricRefinement, levels_added: int = 0) -> torch.Tensor:
     """Refined ``poses`` (their dtype) through ``depth``, each pixel weighed by ``sigma / depth`` if given.
 
-    Runs in float32 outside autocast (the alignment itself works in float64). ``depth`` and
+    Runs in float32 outside autocast (the alignment solves its normal equations in float64). ``depth`` and
     ``sigma`` ``[B, H, W]`` are in the poses' translation unit, at the images' size.
     """
     depth = depth.detach().float()

@@ -67,3 +67,15 @@ def compare(checkpoints: list[str], out: Path, evaluate: Callable[[str], dict], 
     atomic_write_text(out.with_suffix(".md"), markdown(merged))
     print(markdown(merged))
     return 0
+
+
+def ensure_lidar_poses(drive_root: Path, poses_root: str | Path) -> None:
+    """Write the real drive's lidar poses under ``poses_root`` (as ``deepv2cd lidar-poses --out``) unless
+    they are there: about 40 s, once."""
+    from deepv2cd.data.kitti_lidar_poses import find_drives, lidar_pose_file, write_lidar_poses
+
+    for drive in find_drives(drive_root):
+        out = Path(poses_root) / drive.parent.name / drive.name
+        if not lidar_pose_file(out).is_file():
+            print(f"{out}: no lidar poses yet, registering the drive's scans", file=sys.stderr)
+            write_lidar_poses(drive, out_dir=out, verbose=False)

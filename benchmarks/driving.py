@@ -12,7 +12,7 @@ For each checkpoint (DeepV2cD and the DeepV2D baseline, before and after each re
   poses over the one with identity poses, and how much the translations lie along the optical axis.
 
     python benchmarks/driving.py --checkpoint NAME=PATH [--checkpoint NAME=PATH ...] \\
-        [--poses-root runs/kitti_poses] [--out benchmarks/results/driving] \\
+        [--poses-root runs/kitti_poses (written there when missing)] [--out benchmarks/results/driving] \\
         [--refine-poses | --no-refine-poses]
 
 Writes ``OUT.json`` (every number) and ``OUT.md`` (the tables).
@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from _compare import add_refine_option, compare, depth_block, load_model  # beside this script
+from _compare import add_refine_option, compare, depth_block, ensure_lidar_poses, load_model  # beside this script
 from _compare import f as _f
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     add_refine_option(p)
     args = p.parse_args(argv)
     reports = Path(args.reports) if args.reports else None
+    if REAL_DRIVE.is_dir():
+        ensure_lidar_poses(REAL_DRIVE, args.poses_root)
     return compare(args.checkpoint, Path(args.out),
                    lambda path: evaluate_checkpoint(path, args.poses_root, reports, args.refine_poses), markdown)
 

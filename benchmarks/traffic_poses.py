@@ -22,6 +22,8 @@ are a fair test, the depth is not, and no depth figure is reported.
 
     python benchmarks/traffic_poses.py --checkpoint weights/deepv2cd-driving \\
         [--checkpoint weights/deepv2d-driving] [--poses-root runs/kitti_poses] [--every 3] [--out PATH]
+
+The lidar poses are written under ``--poses-root`` first when they are not there (about 40 s).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from _compare import ensure_lidar_poses  # beside this script (run as python benchmarks/traffic_poses.py)
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT.parent / "shared" / "data" / "real_kitti_traffic"
@@ -116,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "traffic_poses.json")
     args = p.parse_args(argv)
     if not DRIVE.is_dir():
-        raise SystemExit(f"{DRIVE}: the real drive is missing (see ../shared/data/real_kitti_traffic/README.md)")
+        print(f"skipped: the real drive is not at {DRIVE} (see ../shared/data/real_kitti_traffic/README.md)")
+        return 0
     if args.every < 1:
         raise SystemExit(f"--every: expected >= 1, got {args.every}")
     from deepv2cd.data.registry import DataRequest, build_dataset
@@ -125,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
 
     results = {"drive": SEQUENCE, "keyframes": [MOVING_KEYFRAMES.start, MOVING_KEYFRAMES.stop - 1],
                "every": args.every, "checkpoints": {}}
+    ensure_lidar_poses(DRIVE, args.poses_root)
     split = ROOT / "runs" / "traffic_moving_split.txt"
     split.parent.mkdir(parents=True, exist_ok=True)
     split.write_text("".join(f"{SEQUENCE} {k:010d} l\n" for k in MOVING_KEYFRAMES))

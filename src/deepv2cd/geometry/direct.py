@@ -35,7 +35,7 @@ from kornia.color import rgb_to_grayscale
 from kornia.filters import spatial_gradient
 
 from .._checks import check_intrinsics, check_shape
-from .camera import backproject, project, resize_intrinsics, transform_points
+from .camera import MIN_DEPTH, backproject, project, resize_intrinsics, transform_points
 from .se3 import se3_exp, se3_inverse
 from .warp import sample
 
@@ -179,7 +179,7 @@ def photometric_jacobian(points: torch.Tensor, grads: torch.Tensor, intrinsics: 
     """
     fx, fy = intrinsics[:, 0, None], intrinsics[:, 1, None]
     X, Y, Z = points.unbind(-1)
-    inv_z = 1.0 / Z.clamp_min(1e-6)
+    inv_z = 1.0 / Z.clamp_min(MIN_DEPTH)  # as point_jacobians
     x, y = X * inv_z, Y * inv_z
     gu, gv = grads[..., 0] * fx, grads[..., 1] * fy  # the gradient times the focal length
     a, b = gu * inv_z, gv * inv_z

@@ -180,10 +180,14 @@ class DeepV2cD(nn.Module):
             m.poses.append(self._refine(images, d, poses, intrinsics, refinement))
         return out
 
-    def _refine(self, images, d: DepthOutput, poses, intrinsics, refinement: PhotometricRefinement) -> torch.Tensor:
-        """Photometrically refined poses through ``d``'s depth (weighed by its sigma, as configured)."""
+    def _refine(self, images, d: DepthOutput, poses, intrinsics, refinement: PhotometricRefinement,
+                levels_added: int = 0) -> torch.Tensor:
+        """Photometrically refined poses through ``d``'s depth (weighed by its sigma, as configured),
+        both resized to the images' size; ``intrinsics`` are for that size."""
+        size = tuple(images.shape[-2:])
         sigma = d.sigma if self.config.sigma_weighted_refinement else None
-        return align_poses(images, d.depth, sigma, poses, intrinsics, refinement)
+        return align_poses(images, resize_maps(d.depth, size), resize_maps(sigma, size), poses, intrinsics,
+                           refinement, levels_added)
 
     def _all_frame_depths(self, images, poses, intrinsics, key: DepthOutput, features) -> torch.Tensor:
         """``[B, N, H, W]``: the keyframe's depth and, for global mode, every other frame's."""
@@ -334,11 +338,8 @@ class DeepV2cD(nn.Module):
                 if refine_poses:  # through the final depth, at up to refinement_scale x the network's size
                     ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
                     ref_clip = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
-                    sigma = d.sigma if self.config.sigma_weighted_refinement else None
-                    refined = align_poses(ref_clip, resize_maps(d.depth, ref_size), resize_maps(sigma, ref_size),
-                                          final, resize_intrinsics(K, size, ref_size),
-                                          PhotometricRefinement(), extra_levels(ref_size, net_size))
-                    final = refined
+                    final = self._refine(ref_clip, d, final, resize_intrinsics(K, size, ref_size),
+                                         PhotometricRefinement(), extra_levels(ref_size, net_size))
         finally:
             self.train(was_training)
 

@@ -23,6 +23,7 @@ BENCHMARKS = [
       "--checkpoint", "DeepV2D (shipped deepv2d-driving)=weights/deepv2d-driving"]),
     ("driving poses in dense traffic (the real drive's moving frames)",
      ["traffic_poses.py", "--checkpoint", "weights/deepv2cd-driving", "--checkpoint", "weights/deepv2d-driving"]),
+    ("real clips' poses against a classical reference (SIFT + five-point RANSAC)", ["classical_reference.py"]),
     ("indoor models: SynthRoom test split and the NYU / ScanNet clips",
      ["indoor.py", "--checkpoint", "DeepV2cD (shipped deepv2cd-indoor)=weights/deepv2cd-indoor",
       "--checkpoint", "DeepV2D (shipped deepv2d-indoor)=weights/deepv2d-indoor"]),

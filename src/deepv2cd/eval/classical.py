@@ -1,0 +1,185 @@
+"""A classical two-view reference for video without ground truth: SIFT matches and five-point RANSAC.
+
+On a user's own clip there are no true poses, but where the scene is static and textured the
+classical pipeline (SIFT features, Lowe's ratio test, Nister's five-point solver inside RANSAC, the
+cheirality check of ``cv2.recoverPose``) recovers the relative rotation to about 0.1 degree and the
+translation direction to about 1 degree on KITTI at full resolution. That makes it a yardstick for
+the learned poses where nothing else is: :func:`five_point_pose` gives the pose of one frame
+relative to another, and :func:`reference_agreement` scores a clip's predicted poses against it,
+beside identity poses (the score of predicting no rotation at all).
+
+The reference is only as good as its matches. It fails where most of the image moves (dense traffic
+that moves with the camera: about 0.09 degrees against the lidar's on ``real_kitti_traffic``,
+worse than identity poses there) and on blurred or textureless frames (few inliers). Each pair
+therefore carries its inlier count and ratio, and :attr:`FivePointPose.reliable` keeps only
+well-supported ones.
+
+Needs OpenCV (``pip install 'deepv2cd[classical]'``).
+
+Example:
+    >>> ref = five_point_pose(key_rgb, other_rgb, K)          # doctest: +SKIP
+    >>> ref.pose, ref.inliers, ref.reliable                    # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+# A pair is trusted with at least this many RANSAC inliers making up at least this share of the
+# ratio-test matches: on the demo clips the KITTI pairs have 290-530 inliers at 75-85 %, the blurred
+# ScanNet ones 15-37 at 25-60 %, where the solution changes from one RANSAC seed to the next.
+MIN_INLIERS = 100
+MIN_INLIER_RATIO = 0.5
+
+
+def _need_cv2():
+    try:
+        import cv2
+    except ImportError:
+        raise ImportError("classical poses need OpenCV: pip install 'deepv2cd[classical]'") from None
+    return cv2
+
+
+@dataclass(frozen=True)
+class FivePointPose:
+    """A relative pose from :func:`five_point_pose`.
+
+    Attributes:
+        pose: ``[4, 4]`` float64 mapping points of the first frame's camera into the second's
+            (``x1 = R x0 + t``, the project's world-to-camera convention with the first frame as
+            the world), with a unit translation (two views have no scale); None if it failed.
+        matches: ratio-test matches; inliers: those RANSAC kept and that lie in front of both cameras.
+    """
+
+    pose: np.ndarray | None
+    matches: int
+    inliers: int
+
+    @property
+    def inlier_ratio(self) -> float:
+        return self.inliers / self.matches if self.matches else 0.0
+
+    @property
+    def reliable(self) -> bool:
+        """Enough well-distributed support to serve as a reference (see :data:`MIN_INLIERS`)."""
+        return self.pose is not None and self.inliers >= MIN_INLIERS and self.inlier_ratio >= MIN_INLIER_RATIO
+
+
+def _grey_uint8(image) -> np.ndarray:
+    """``[3, H, W]`` tensor in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8 array -> ``[H, W]`` uint8."""
+    a = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
+    if a.ndim == 3 and a.shape[0] == 3 and a.shape[-1] != 3:
+        a = a.transpose(1, 2, 0)
+    if a.ndim == 3:
+        if a.shape[-1] != 3:
+            raise ValueError(f"image: expected [3, H, W], [H, W, 3] or [H, W], got shape {list(a.shape)}")
+        a = a.astype(np.float64) @ np.array([0.299, 0.587, 0.114])
+    elif a.ndim != 2:
+        raise ValueError(f"image: expected [3, H, W], [H, W, 3] or [H, W], got shape {list(a.shape)}")
+    return np.clip(np.rint(a), 0, 255).astype(np.uint8)
+
+
+def _camera_matrix(K) -> np.ndarray:
+    k = np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K, dtype=np.float64)
+    if k.shape == (4,):
+        fx, fy, cx, cy = k
+        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    if k.shape != (3, 3):
+        raise ValueError(f"K: expected (fx, fy, cx, cy) or a 3x3 matrix, got shape {list(k.shape)}")
+    return k
+
+
+def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
+                    threshold_px: float = 1.0, seed: int = 0) -> FivePointPose:
+    """The pose of ``image1``'s camera relative to ``image0``'s from SIFT matches and five-point RANSAC.
+
+    Args:
+        image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` uint8 arrays (RGB), same size.
+        K: ``(fx, fy, cx, cy)`` or ``[3, 3]`` in pixels of these images.
+        features: SIFT keypoints per image; ratio: Lowe's ratio test; threshold_px: RANSAC's
+            epipolar distance; seed: OpenCV's random state (RANSAC draws its samples from it).
+
+    Returns:
+        :class:`FivePointPose` (``pose`` None when fewer than 5 matches are left).
+    """
+    cv2 = _need_cv2()
+    g0, g1 = _grey_uint8(image0), _grey_uint8(image1)
+    if g0.shape != g1.shape:
+        raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
+    Km = _camera_matrix(K)
+    cv2.setRNGSeed(seed)
+    sift = cv2.SIFT_create(features)
+    k0, d0 = sift.detectAndCompute(g0, None)
+    k1, d1 = sift.detectAndCompute(g1, None)
+    if d0 is None or d1 is None or len(k0) < 5 or len(k1) < 5:
+        return FivePointPose(None, 0, 0)
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d0, d1, k=2)
+    good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    if len(good) < 5:
+        return FivePointPose(None, len(good), 0)
+    p0 = np.float64([k0[m.queryIdx].pt for m in good])
+    p1 = np.float64([k1[m.trainIdx].pt for m in good])
+    E, mask = cv2.findEssentialMat(p0, p1, Km, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    if E is None or E.shape != (3, 3):  # several solutions stacked, or none: keep the first or give up
+        if E is None or E.shape[0] < 3:
+            return FivePointPose(None, len(good), 0)
+        E = E[:3]
+    inliers, R, t, mask = cv2.recoverPose(E, p0, p1, Km, mask=mask)
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
+    return FivePointPose(pose, len(good), int(inliers))
+
+
+def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle in degrees of the rotation between two ``[4, 4]`` (or ``[3, 3]``) poses' rotations."""
+    d = a[:3, :3].T @ b[:3, :3]
+    return math.degrees(math.acos(float(np.clip((np.trace(d) - 1) / 2, -1.0, 1.0))))
+
+
+def direction_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle in degrees between two poses' translation directions (NaN where one is zero)."""
+    u, v = a[:3, 3], b[:3, 3]
+    if np.linalg.norm(u) < 1e-12 or np.linalg.norm(v) < 1e-12:
+        return math.nan
+    return math.degrees(math.atan2(np.linalg.norm(np.cross(u, v)), float(u @ v)))
+
+
+def reference_agreement(images: torch.Tensor, K, poses: dict[str, torch.Tensor], keyframe: int = 0,
+                        **options) -> list[dict]:
+    """How far each set of predicted poses lies from the classical reference, per keyframe-to-neighbour pair.
+
+    Args:
+        images: ``[N, 3, H, W]`` in [0, 255] (the frames at the size ``K`` is for; larger is better).
+        K: ``(fx, fy, cx, cy)`` for ``images``.
+        poses: name -> ``[N, 4, 4]`` world-to-camera poses of the same frames (any translation unit).
+        keyframe: the reference frame; options: passed to :func:`five_point_pose`.
+
+    Returns:
+        One row per neighbour: ``frame``, ``inliers``, ``inlier_ratio``, ``reliable``,
+        ``reference_rotation_deg`` (so the identity poses' error) and, per name,
+        ``{name}_rot_deg`` / ``{name}_dir_deg`` against the reference.
+    """
+    if images.dim() != 4 or images.shape[1] != 3:
+        raise ValueError(f"images: expected [N, 3, H, W], got shape {list(images.shape)}")
+    n = images.shape[0]
+    for name, g in poses.items():
+        if tuple(g.shape) != (n, 4, 4):
+            raise ValueError(f"poses[{name!r}]: expected [{n}, 4, 4] for {n} frames, got shape {list(g.shape)}")
+    rows = []
+    for j in range(n):
+        if j == keyframe:
+            continue
+        ref = five_point_pose(images[keyframe], images[j], K, **options)
+        row = {"frame": j, "inliers": ref.inliers, "inlier_ratio": ref.inlier_ratio, "reliable": ref.reliable,
+               "reference_rotation_deg": math.nan if ref.pose is None else rotation_deg(np.eye(4), ref.pose)}
+        for name, g in poses.items():
+            gd = g.detach().cpu().double().numpy()
+            rel = gd[j] @ np.linalg.inv(gd[keyframe])
+            row[f"{name}_rot_deg"] = math.nan if ref.pose is None else rotation_deg(rel, ref.pose)
+            row[f"{name}_dir_deg"] = math.nan if ref.pose is None else direction_deg(rel, ref.pose)
+        rows.append(row)
+    return rows

@@ -1,0 +1,80 @@
+"""The classical two-view reference against SynthDrive's true poses, and its inputs."""
+
+import math
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("cv2", reason="classical poses need OpenCV (pip install 'deepv2cd[classical]')")
+
+from deepv2cd.data.registry import DataRequest, build_dataset  # noqa: E402
+from deepv2cd.eval.classical import (  # noqa: E402
+    direction_deg,
+    five_point_pose,
+    reference_agreement,
+    rotation_deg,
+)
+
+
+@pytest.fixture(scope="module")
+def drive_clips():
+    # 3x the driving model's size: the classical pipeline needs the detail
+    ds = build_dataset(DataRequest(name="synthdrive", split="test", frames=3, size=(192, 576), limit=2))
+    return [ds[i] for i in range(len(ds))]
+
+
+def test_five_point_pose_recovers_the_true_relative_pose(drive_clips):
+    for clip in drive_clips:
+        for j in (1, 2):
+            ref = five_point_pose(clip.images[0], clip.images[j], clip.intrinsics)
+            truth = (clip.poses[j] @ torch.linalg.inv(clip.poses[0])).double().numpy()
+            assert ref.reliable, (ref.inliers, ref.matches)
+            assert abs(np.linalg.norm(ref.pose[:3, 3]) - 1) < 1e-9
+            # the inverse convention would be off by twice the turn (0.25-0.6 degrees here) and point
+            # the translation backwards
+            assert rotation_deg(truth, ref.pose) < 0.35
+            assert direction_deg(truth, ref.pose) < 6.0
+
+
+def test_rotation_and_direction_angles_closed_form():
+    c, s = math.cos(math.radians(3.0)), math.sin(math.radians(3.0))
+    a = np.eye(4)
+    b = np.eye(4)
+    b[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    assert rotation_deg(a, b) == pytest.approx(3.0, abs=1e-9)
+    a[:3, 3], b[:3, 3] = [0, 0, 1], [1, 0, 1]
+    assert direction_deg(a, b) == pytest.approx(45.0, abs=1e-9)
+    b[:3, 3] = 0
+    assert math.isnan(direction_deg(a, b))
+
+
+def test_reference_agreement_scores_truth_better_than_identity(drive_clips):
+    clip = drive_clips[0]
+    identity = torch.eye(4).expand(3, 4, 4)
+    rows = reference_agreement(clip.images, clip.intrinsics, {"truth": clip.poses, "identity": identity})
+    assert [r["frame"] for r in rows] == [1, 2]
+    for r in rows:
+        assert r["identity_rot_deg"] == pytest.approx(r["reference_rotation_deg"], abs=1e-6)
+        assert r["truth_rot_deg"] < 0.5 * r["identity_rot_deg"]
+        assert math.isnan(r["identity_dir_deg"])
+        assert r["truth_dir_deg"] < 6.0
+
+
+def test_bad_inputs_are_named(drive_clips):
+    clip = drive_clips[0]
+    with pytest.raises(ValueError, match="same size"):
+        five_point_pose(clip.images[0], clip.images[1, :, :96], clip.intrinsics)
+    with pytest.raises(ValueError, match="K: expected"):
+        five_point_pose(clip.images[0], clip.images[1], [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"poses\['p'\]: expected \[3, 4, 4\]"):
+        reference_agreement(clip.images, clip.intrinsics, {"p": clip.poses[:2]})
+    blank = torch.zeros(3, 64, 64)
+    assert five_point_pose(blank, blank, [50.0, 50.0, 32.0, 32.0]).pose is None
+
+
+def test_missing_opencv_is_one_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(ImportError, match=r"deepv2cd\[classical\]"):
+        five_point_pose(np.zeros((8, 8), np.uint8), np.zeros((8, 8), np.uint8), [4.0, 4.0, 4.0, 4.0])

@@ -252,6 +252,23 @@ def test_predict_aligns_a_larger_input_at_twice_the_network_size(model):
         model.with_settings(refinement_scale=0.5)
 
 
+def test_depth_after_refinement_gives_the_depth_of_the_poses_returned(model):
+    """With depth_after_refinement the depth and sigma are the depth network's through the refined
+    poses, i.e. what known poses give; without it they are those of the motion network's poses."""
+    torch.manual_seed(3)
+    images = _images(3)
+    on = model.with_settings(photometric_refinement=True)
+    before = on.predict(images, K_TINY, iterations=1)
+    after = on.with_settings(depth_after_refinement=True).predict(images, K_TINY, iterations=1)
+    assert torch.equal(after.poses, before.poses)
+    known = on.predict(images, K_TINY, iterations=1, poses=after.poses, refine_poses=False)
+    assert torch.allclose(after.depth, known.depth, rtol=1e-5) and torch.allclose(after.sigma, known.sigma, rtol=1e-5)
+    assert not torch.allclose(after.depth, before.depth, rtol=1e-3)
+    # without the refinement there is nothing to run again
+    plain = on.with_settings(depth_after_refinement=True).predict(images, K_TINY, iterations=1, refine_poses=False)
+    assert torch.equal(plain.depth, on.predict(images, K_TINY, iterations=1, refine_poses=False).depth)
+
+
 def test_with_settings_changes_only_inference_settings(model):
     other = model.with_settings(photometric_refinement=True, sigma_calibration=0.5)
     assert other.config == model.config.replace(photometric_refinement=True, sigma_calibration=0.5)

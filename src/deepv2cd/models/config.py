@@ -28,7 +28,8 @@ VOLUME_MODES = ("avg", "concat")
 
 
 # ModelConfig fields that only change what ``predict`` does with the networks' outputs
-INFERENCE_SETTINGS = ("photometric_refinement", "sigma_weighted_refinement", "refinement_scale", "sigma_calibration")
+INFERENCE_SETTINGS = ("photometric_refinement", "sigma_weighted_refinement", "refinement_scale",
+                      "depth_after_refinement", "sigma_calibration")
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,12 @@ class ModelConfig:
         refinement_scale: ``predict`` aligns the frames for that refinement at up to this many
             times the network's size (never above the input's; 1 = the network's size), through
             the depth and sigma resized to it, with one pyramid level more per doubling.
+        depth_after_refinement: after that refinement, run the depth network once more with the
+            refined poses, so the depth and sigma returned are those of the poses returned (off
+            in every shipped model: it does not pay overall). Test splits, shipped weights: SynthRoom
+            abs rel 0.164 -> 0.158 on 5-frame clips and 0.193 -> 0.176 on 3-frame ones, but 0.182
+            -> 0.185 on two views and sigma's calibration error 0.012 -> 0.035; SynthDrive 0.0857
+            -> 0.0859; the real drive's still validation frames 0.121 -> 0.128.
         uncertainty_head: add the DeepV2cD uncertainty head; False gives plain DeepV2D.
         sigma_scale, sigma_eps: ``sigma = s (1 - f) + eps`` in the internal unit.
         sigma_calibration: a factor on the sigma ``predict`` returns, fitted after training on
@@ -126,6 +133,7 @@ class ModelConfig:
     photometric_refinement: bool = False
     sigma_weighted_refinement: bool = True
     refinement_scale: float = 2.0
+    depth_after_refinement: bool = False
     # uncertainty head (DeepV2cD)
     uncertainty_head: bool = True
     sigma_scale: float = 2.0

@@ -340,6 +340,9 @@ class DeepV2cD(nn.Module):
                     ref_clip = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
                     final = self._refine(ref_clip, d, final, resize_intrinsics(K, size, ref_size),
                                          PhotometricRefinement(), extra_levels(ref_size, net_size))
+                    if self.config.depth_after_refinement:  # the depth of the poses returned
+                        with autocast(precision, device):
+                            d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)
         finally:
             self.train(was_training)
 

@@ -39,9 +39,11 @@ def test_association_is_tums_rule(seed):
 def test_sequence_reads_into_clips_with_the_known_motion_and_depth(tmp_path):
     seq = tmp_path / "rgbd_dataset_freiburg1_fixture"
     info = write_tum_sequence(seq, frames=12)
-    data = TUMRGBD(seq, frames=3, size=(24, 32), stride=2)
+    # the fixture's frames are pinhole renders: read them as such (the next test undistorts)
+    data = TUMRGBD(seq, frames=3, size=(24, 32), stride=2, undistort=False)
     assert len(data) == 12
     clip = data[5]
+    assert clip.meta["undistorted"] is False
     assert clip.meta["frames"] == [5, 3, 7]
     # TUM's fr1 intrinsics are for 640 x 480 frames: scaled by 20 to the 32 x 24 model input
     fx, fy, cx, cy = TUM_INTRINSICS["fr1"]
@@ -58,6 +60,50 @@ def test_sequence_reads_into_clips_with_the_known_motion_and_depth(tmp_path):
         expected_x = -SPEED * (t[j] - t[0])  # g_j inv(g_0) translates by -(c_j - c_0)
         assert float(clip.poses[j, 0, 3]) == pytest.approx(expected_x, abs=SPEED * 0.006)
     assert torch.allclose(clip.poses[:, :3, :3], torch.eye(3).expand(3, 3, 3), atol=1e-6)
+
+
+def test_freiburg1_frames_and_depth_are_undistorted_as_opencv_does(tmp_path):
+    """The published fr1 calibration's distortion: the frames as cv2.remap undistorts them into the
+    least-zoomed pinhole camera that sees the frame everywhere; the depth by nearest neighbour."""
+    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install 'deepv2cd[classical]')")
+    from deepv2cd.data.tum import TUM_DISTORTION
+    from deepv2cd.geometry.distortion import inner_intrinsics
+
+    seq = tmp_path / "rgbd_dataset_freiburg1_fixture"
+    write_tum_sequence(seq, frames=4, size=(120, 160))
+    clip = TUMRGBD(seq, frames=2, size=None)[0]
+    assert clip.meta["undistorted"] is True
+    K = np.array(TUM_INTRINSICS["fr1"]) / 4 + [0, 0, -0.375, -0.375]  # 640 x 480 -> 160 x 120
+    dist = np.array(TUM_DISTORTION["fr1"])
+    K_new = inner_intrinsics((120, 160), K, dist).numpy()
+    assert 1.03 < K_new[0] / K[0] < 1.09 and np.allclose(K_new[2:], K[2:])
+    np.testing.assert_allclose(clip.intrinsics.numpy(), K_new, rtol=1e-6)
+    matrix = lambda k: np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1]])  # noqa: E731
+    mx, my = cv2.initUndistortRectifyMap(matrix(K), dist, None, matrix(K_new), (160, 120), cv2.CV_32FC1)
+    raw = np.array(Image.open(sorted((seq / "rgb").iterdir())[0])).astype(np.float32)
+    ref = cv2.remap(raw, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ours = clip.images[0].permute(1, 2, 0).numpy()
+    # no empty pixel left, and the values OpenCV gives (to its 1/32-pixel interpolation weights;
+    # the fixture's stripes wrap from 255 to 0, where a neighbour mixes the two)
+    assert ours.min() >= 0 and np.median(np.abs(ours - ref)) < 0.2
+    assert np.mean(np.abs(ours - ref) < 2) > 0.97
+    # the depth: nearest neighbour, the hole in the corner moved with the frame
+    depth = clip.meta["eval_depth"].numpy()
+    assert np.all((depth == 0) | np.isclose(depth, WALL)) and depth[0, 0] == 0 and depth[60, 80] > 0
+    assert TUMRGBD(seq, frames=2, size=None, undistort=False)[0].meta["undistorted"] is False
+    with pytest.raises(ValueError, match="undistort"):
+        TUMRGBD(seq, undistort="yes")
+
+
+def test_an_intrinsics_file_of_nine_numbers_brings_its_distortion(tmp_path):
+    seq = tmp_path / "seq"
+    write_tum_sequence(seq, frames=3)
+    (seq / "intrinsics.txt").write_text("60 60 31.5 23.5 0.1 0 0 0 0\n")
+    clip = TUMRGBD(seq, frames=2, size=None)[0]
+    assert clip.meta["undistorted"] is True and clip.intrinsics[0] > 60
+    (seq / "intrinsics.txt").write_text("60 60 31.5 23.5 0.1 0\n")
+    with pytest.raises(ValueError, match="k1 k2 p1 p2 k3"):
+        TUMRGBD(seq, frames=2, size=None)
 
 
 def test_intrinsics_file_and_explicit_values_win(tmp_path):
@@ -122,6 +168,7 @@ def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
                  "--data-option", "stride=2", "--out", str(out), "--no-report", "--no-progress"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["protocol"]["max_depth"] == 10.0 and metrics["count"] == 2
+    assert metrics["protocol"]["undistorted"] is True  # the published fr2 calibration has a distortion
     # every native pixel with depth is evaluated: the frame minus the 4 x 4 hole, twice
     assert metrics["calibration"]["pixels"] == 2 * (48 * 64 - 16)
     assert 0 < metrics["depth"]["abs_rel"] < 1

@@ -113,7 +113,8 @@ OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lid
                                       "synthroom": ("motion",), "synthroom-sensor": ("motion",),
                                       "kitti-eigen": _KITTI_OPTIONS, "kitti-eigen-improved": _KITTI_OPTIONS,
                                       "kitti-raw": _KITTI_OPTIONS,
-                                      "tum-rgbd": ("stride", "keyframe_step", "intrinsics", "max_difference")}
+                                      "tum-rgbd": ("stride", "keyframe_step", "intrinsics", "max_difference",
+                                                   "undistort")}
 # options that change only how training clips are drawn; validation and evaluation leave them out
 TRAINING_ONLY_OPTIONS = ("speed",)
 

@@ -15,8 +15,16 @@ order of increasing difference, and each time stamp is used at most once.
 
 Intrinsics: from ``intrinsics=`` (4 numbers or a file), else ``SEQ/intrinsics.txt``, else the
 published values of the sensor named in the folder (``freiburg1``/``2``/``3``; the ROS default for
-none). A clip is the window of N associated frames centred on the keyframe, ``stride`` frames
-apart, clamped at the ends of the sequence, keyframe first.
+none). The published calibration of the Freiburg 1 and 2 colour cameras includes a lens distortion
+that moves the corners of the 640 x 480 frames by 20-24 pixels. The frames, and the depth maps
+registered to them, are undistorted before anything else
+(:func:`deepv2cd.geometry.distortion.undistort_image`, the depth by nearest neighbour) to the pinhole
+camera of the same principal point and the least zoom that leaves no pixel empty (6 % for
+Freiburg 1, 5 % for Freiburg 2: :func:`~deepv2cd.geometry.distortion.inner_intrinsics`). An
+intrinsics file of nine numbers adds the coefficients ``k1 k2 p1 p2 k3`` of its own camera.
+
+A clip is the window of N associated frames centred on the keyframe, ``stride`` frames apart,
+clamped at the ends of the sequence, keyframe first.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..geometry.camera import resize_intrinsics
+from ..geometry.distortion import has_distortion, inner_intrinsics, undistort_image
 from ..io.poses import read_poses_tum
 from .clip import Clip
 from .raster import read_png_uint16, read_rgb, resize_antialiased, resize_nearest
@@ -46,6 +55,15 @@ TUM_INTRINSICS = {
     "fr3": (535.4, 539.2, 320.1, 247.6),
     "ros": (525.0, 525.0, 319.5, 239.5),
 }
+# Their lens distortion (k1, k2, p1, p2, k3, OpenCV's model) as the benchmark publishes it; the
+# Freiburg 3 frames are already undistorted, and the ROS default has none.
+TUM_DISTORTION = {
+    "fr1": (0.2624, -0.9531, -0.0054, 0.0026, 1.1633),
+    "fr2": (0.2312, -0.7849, -0.0033, -0.0001, 0.9172),
+    "fr3": (0.0, 0.0, 0.0, 0.0, 0.0),
+    "ros": (0.0, 0.0, 0.0, 0.0, 0.0),
+}
+NO_DISTORTION = (0.0, 0.0, 0.0, 0.0, 0.0)
 TUM_SIZE = (480, 640)
 _SENSOR = re.compile(r"(?:freiburg|fr)([123])")
 
@@ -109,34 +127,42 @@ def associate(first: list[float] | np.ndarray, second: list[float] | np.ndarray,
     return sorted(pairs)
 
 
-def sequence_intrinsics(folder: Path, intrinsics=None) -> tuple[np.ndarray, str]:
-    """``([fx, fy, cx, cy] at the native size, where they came from)`` for a sequence folder."""
+def sequence_intrinsics(folder: Path, intrinsics=None) -> tuple[np.ndarray, str, np.ndarray]:
+    """``([fx, fy, cx, cy] at the native size, where they came from, [k1, k2, p1, p2, k3])`` for a
+    sequence folder (the distortion is zero unless the published calibration or the file has one)."""
+    def published(key: str):
+        return (np.asarray(TUM_INTRINSICS[key], dtype=np.float64), f"published {key}",
+                np.asarray(TUM_DISTORTION[key], dtype=np.float64))
+
     if intrinsics is not None:
         if isinstance(intrinsics, str) and intrinsics in TUM_INTRINSICS:
-            return np.asarray(TUM_INTRINSICS[intrinsics], dtype=np.float64), f"published {intrinsics}"
+            return published(intrinsics)
         if isinstance(intrinsics, (str, os.PathLike)):
-            return _read_intrinsics_file(Path(intrinsics)), str(intrinsics)
+            values, dist = _read_intrinsics_file(Path(intrinsics))
+            return values, str(intrinsics), dist
         values = np.asarray(intrinsics, dtype=np.float64).reshape(-1)
         if values.size != 4 or not np.all(values[:2] > 0):
             raise ValueError(f"intrinsics: expected fx, fy, cx, cy with fx, fy > 0, got {list(values)}")
-        return values, "given"
+        return values, "given", np.asarray(NO_DISTORTION)
     if (folder / "intrinsics.txt").is_file():
-        return _read_intrinsics_file(folder / "intrinsics.txt"), str(folder / "intrinsics.txt")
+        values, dist = _read_intrinsics_file(folder / "intrinsics.txt")
+        return values, str(folder / "intrinsics.txt"), dist
     m = _SENSOR.search(folder.name.lower())
-    key = f"fr{m.group(1)}" if m else "ros"
-    return np.asarray(TUM_INTRINSICS[key], dtype=np.float64), f"published {key}"
+    return published(f"fr{m.group(1)}" if m else "ros")
 
 
-def _read_intrinsics_file(path: Path) -> np.ndarray:
+def _read_intrinsics_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``fx fy cx cy`` and, if nine numbers, ``k1 k2 p1 p2 k3`` (zeros otherwise)."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: intrinsics file not found")
     try:
         values = np.array([float(v) for v in path.read_text().replace(",", " ").split()], dtype=np.float64)
     except ValueError:
-        raise ValueError(f"{path}: expected four numbers fx fy cx cy") from None
-    if values.size != 4 or not np.all(values[:2] > 0):
-        raise ValueError(f"{path}: expected four numbers fx fy cx cy with fx, fy > 0, got {values.size} values")
-    return values
+        raise ValueError(f"{path}: expected four numbers fx fy cx cy (and optionally k1 k2 p1 p2 k3)") from None
+    if values.size not in (4, 9) or not np.all(values[:2] > 0) or not np.isfinite(values).all():
+        raise ValueError(f"{path}: expected four numbers fx fy cx cy with fx, fy > 0 (and optionally the five "
+                         f"distortion coefficients k1 k2 p1 p2 k3), got {values.size} values")
+    return values[:4], (values[4:] if values.size == 9 else np.asarray(NO_DISTORTION))
 
 
 def read_tum_depth(path: str | os.PathLike, size: tuple[int, int] | None = None) -> np.ndarray:
@@ -168,6 +194,7 @@ class TUMSequence:
     frames: list[_Frame]
     intrinsics: np.ndarray
     intrinsics_source: str
+    distortion: np.ndarray  # k1, k2, p1, p2, k3 (zeros: a pinhole)
 
     @classmethod
     def read(cls, folder: str | os.PathLike, intrinsics=None, max_difference: float = 0.02,
@@ -205,8 +232,8 @@ class TUMSequence:
                 raise ValueError(f"{folder / 'rgb.txt'}: time stamp {t} has no file name")
             depth_path = folder / depth_list[with_depth[t]][0] if depth else None
             frames.append(_Frame(folder / entry[0], depth_path, pose_at[with_pose[t]], t))
-        values, source = sequence_intrinsics(folder, intrinsics)
-        return cls(folder, frames, values, source)
+        values, source, dist = sequence_intrinsics(folder, intrinsics)
+        return cls(folder, frames, values, source, dist)
 
 
 def find_sequences(root: Path) -> list[Path]:
@@ -240,10 +267,15 @@ class TUMRGBD(Dataset):
             values are for 640 x 480 and are scaled to frames of another size.
         max_difference: association tolerance in seconds (TUM's default 0.02).
         max_depth: depths beyond this are set to 0 (no ground truth); the sensor's range is ~10 m.
+        undistort: undistort the frames (bilinear) and the keyframe's depth (nearest neighbour) at
+            their native size where the camera has a lens distortion (the published Freiburg 1
+            and 2 calibration, or nine numbers in the intrinsics file); False keeps the frames as
+            recorded and treats them as pinhole images.
 
     Each item is a :class:`~deepv2cd.data.Clip` whose ``meta`` holds ``dataset`` (``"tum-rgbd"``),
     ``sequence``, ``frame`` (index of the keyframe among the associated frames), ``frames``,
-    ``timestamps``, ``eval_depth`` (native-resolution metres) and ``intrinsics_source``.
+    ``timestamps``, ``eval_depth`` (native-resolution metres), ``intrinsics_source`` and
+    ``undistorted`` (whether the frames were undistorted).
 
     Example:
         >>> data = TUMRGBD("rgbd_dataset_freiburg1_desk", frames=3, size=(96, 128), stride=5)  # doctest: +SKIP
@@ -253,12 +285,16 @@ class TUMRGBD(Dataset):
 
     def __init__(self, root: str | os.PathLike, frames: int = 3, size: tuple[int, int] | None = (96, 128),
                  stride: int = 1, keyframe_step: int = 1, intrinsics=None, max_difference: float = 0.02,
-                 max_depth: float = 10.0) -> None:
+                 max_depth: float = 10.0, undistort: bool = True) -> None:
         if frames < 1 or stride < 1 or keyframe_step < 1:
             raise ValueError(f"frames, stride, keyframe_step: expected >= 1, got {frames}, {stride}, {keyframe_step}")
         if size is not None and (len(size) != 2 or min(size) <= 0):
             raise ValueError(f"size: expected a positive (height, width), got {size}")
+        if not isinstance(undistort, bool):
+            raise ValueError(f"undistort: expected true or false, got {undistort!r}")
         self.frames, self.stride, self.size, self.max_depth = int(frames), int(stride), size, float(max_depth)
+        self.undistort = undistort
+        self._zoomed: dict = {}  # (sequence folder, native size) -> the undistorted frames' intrinsics
         self.sequences = [TUMSequence.read(p, intrinsics, max_difference) for p in find_sequences(Path(root))]
         self.samples = [(s, k) for s, seq in enumerate(self.sequences) for k in range(0, len(seq.frames),
                                                                                       keyframe_step)]
@@ -279,16 +315,42 @@ class TUMRGBD(Dataset):
         native = tuple(images[0].shape[-2:])
         size = tuple(self.size) if self.size is not None else native
         g = np.stack([f.pose for f in chosen])
-        return {"name": seq.folder.name, "images": resize_antialiased(torch.stack(images), size),
+        images = self._pinhole(seq, torch.stack(images), native)
+        return {"name": seq.folder.name, "images": resize_antialiased(images, size),
                 "intrinsics": self._intrinsics(seq, native, size),
                 "poses": torch.from_numpy(g @ np.linalg.inv(g[0])), "timestamps": [f.time for f in chosen]}
 
-    @staticmethod
-    def _intrinsics(seq: TUMSequence, native: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
+    def _native_intrinsics(self, seq: TUMSequence, native: tuple[int, int]) -> torch.Tensor:
+        """The recorded frames' ``(fx, fy, cx, cy)`` at their native size (float64)."""
         K = torch.from_numpy(seq.intrinsics)
         if seq.intrinsics_source.startswith("published"):
             K = resize_intrinsics(K, TUM_SIZE, native)  # the published values are for 640 x 480 frames
-        return resize_intrinsics(K, native, size).float()
+        return K
+
+    def _pinhole_intrinsics(self, seq: TUMSequence, native: tuple[int, int]) -> torch.Tensor:
+        """The intrinsics of the frames as the clips hold them, at the native size: the recorded
+        ones, or where the frames are undistorted the least zoom that leaves no pixel empty."""
+        K = self._native_intrinsics(seq, native)
+        if not self._undistorts(seq):
+            return K
+        key = (seq.folder, native)
+        if key not in self._zoomed:
+            self._zoomed[key] = inner_intrinsics(native, K, seq.distortion)
+        return self._zoomed[key]
+
+    def _intrinsics(self, seq: TUMSequence, native: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
+        return resize_intrinsics(self._pinhole_intrinsics(seq, native), native, size).float()
+
+    def _undistorts(self, seq: TUMSequence) -> bool:
+        return self.undistort and has_distortion(seq.distortion)
+
+    def _pinhole(self, seq: TUMSequence, x: torch.Tensor, native: tuple[int, int], mode: str = "bilinear"):
+        """Frames ``[T, 3, H, W]`` (or a depth map ``[1, H, W]``, ``mode="nearest"``) undistorted at
+        their native size where the camera distorts, as they are otherwise."""
+        if not self._undistorts(seq):
+            return x
+        return undistort_image(x, self._native_intrinsics(seq, native), seq.distortion, mode,
+                               new_intrinsics=self._pinhole_intrinsics(seq, native))[0]
 
     def _window(self, k: int, length: int) -> list[int]:
         return [min(max(k + o * self.stride, 0), length - 1) for o in window_offsets(self.frames)]
@@ -305,16 +367,18 @@ class TUMRGBD(Dataset):
                 raise ValueError(f"{f.rgb}: size {image.shape[-1]}x{image.shape[-2]} differs from the keyframe's "
                                  f"{native[1]}x{native[0]}")
         eval_depth = torch.from_numpy(read_tum_depth(frames[0].depth, native))
+        eval_depth = self._pinhole(seq, eval_depth[None], native, mode="nearest")[0]
         eval_depth[eval_depth > self.max_depth] = 0.0
         size = tuple(self.size) if self.size is not None else native
-        images_t = resize_antialiased(torch.stack(images), size)  # as the band-limited training renders
+        # as the band-limited training renders
+        images_t = resize_antialiased(self._pinhole(seq, torch.stack(images), native), size)
         intrinsics = self._intrinsics(seq, native, size)
         g = np.stack([f.pose for f in frames])
         poses = torch.from_numpy(g @ np.linalg.inv(g[0])).float()
         meta = {
             "dataset": "tum-rgbd", "sequence": seq.folder.name, "frame": k, "frames": window,
             "timestamps": [f.time for f in frames], "native_size": native, "eval_depth": eval_depth,
-            "intrinsics_source": seq.intrinsics_source, "poses_valid": True,
+            "intrinsics_source": seq.intrinsics_source, "undistorted": self._undistorts(seq), "poses_valid": True,
         }
         return Clip(images=images_t, intrinsics=intrinsics, poses=poses, depth=resize_nearest(eval_depth, size),
                     meta=meta)

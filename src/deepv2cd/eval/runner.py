@@ -389,10 +389,11 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         options["precision"] = precision = resolve_precision(precision, device_type)
     acc = _Accumulator(protocol)
     shown: list[Sample] = []
-    frames, size = None, None
+    frames, size, undistorted = None, None, set()
     for i in tqdm(range(n), desc=f"eval {protocol.name}", unit="clip", disable=not progress):
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
+        undistorted.add(clip.meta.get("undistorted"))  # TUM RGB-D: the lens distortion taken out or not
         kwargs = dict(options) if iterations is None else {"iterations": iterations, **options}
         if known_poses:
             if not clip.meta.get("poses_valid", True) or not torch.isfinite(clip.poses).all():
@@ -419,6 +420,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "poses_given": "ground truth" if known_poses else None,
         "frames": frames,
         "size": list(size) if size else None,
+        "undistorted": None if undistorted <= {None} else sorted(undistorted - {None}) == [True],
         "limit": limit,
         "clips": n,
         "sparsification": (f"per image, {protocol.steps} steps removing {100 / protocol.steps:g} % of the pixels "

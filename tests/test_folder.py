@@ -196,3 +196,44 @@ def test_other_aspect_ratios_warn_and_crop_on_request(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ImageFolder(folder, size=(30, 40))
+
+
+def test_a_distorting_lens_is_undistorted_as_opencv_does(tmp_path):
+    """distortion.txt beside intrinsics.txt: every frame undistorted at its original size into the
+    least-zoomed pinhole camera that sees the frame everywhere, then resized; as cv2.remap does."""
+    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install 'deepv2cd[classical]')")
+    from deepv2cd.data.folder import parse_distortion
+    from deepv2cd.geometry.distortion import inner_intrinsics
+
+    h, w = 96, 128
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    folder = tmp_path / "lens"
+    folder.mkdir()
+    for i in range(3):
+        img = 127 + 60 * np.sin((u + 3 * i) / 7.0)[..., None] * np.cos(v / 5.0)[..., None] * np.array([1.0, 0.8, 0.6])
+        Image.fromarray(img.astype(np.uint8)).save(folder / f"{i:03d}.png")
+    K, dist = [100.0, 100.0, 63.5, 47.5], [-0.3, 0.09, 0.001, -0.002, 0.0]
+    (folder / "intrinsics.txt").write_text(" ".join(map(str, K)) + "\n")
+    (folder / "distortion.txt").write_text("# k1 k2 p1 p2 k3\n" + ", ".join(map(str, dist)) + "\n")
+    f = ImageFolder(folder)
+    K_new = inner_intrinsics((h, w), K, dist).numpy()
+    assert f.distortion == dist and K_new[0] < K[0]  # a barrel lens: the pinhole view widens
+    np.testing.assert_allclose(f.intrinsics.numpy(), K_new, rtol=1e-6)
+    matrix = lambda k: np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1]])  # noqa: E731
+    mx, my = cv2.initUndistortRectifyMap(matrix(K), np.array(dist), None, matrix(K_new), (w, h), cv2.CV_32FC1)
+    raw = np.array(Image.open(folder / "000.png")).astype(np.float32)
+    ref = cv2.remap(raw, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    assert np.abs(f.frames[0].astype(np.float32) - ref).max() <= 1.5  # rounding to uint8, OpenCV's 1/32 px
+    # resized after undistortion: the intrinsics follow
+    half = ImageFolder(folder, size=(48, 64))
+    np.testing.assert_allclose(half.intrinsics.numpy(), [K_new[0] / 2, K_new[1] / 2, 31.5, 23.5], rtol=1e-5)
+    # an explicit argument wins; zeros, or guessed intrinsics, mean a pinhole camera
+    assert ImageFolder(folder, distortion="0,0,0,0").distortion is None
+    assert ImageFolder(folder, distortion=(0.1, 0, 0, 0)).distortion == [0.1, 0.0, 0.0, 0.0]
+    (folder / "intrinsics.txt").unlink()
+    with pytest.warns(UserWarning, match="guessing"):
+        assert ImageFolder(folder).distortion is None
+    with pytest.raises(ValueError, match="k1 k2 p1 p2"):
+        parse_distortion("0.1 0.2", "distortion.txt")
+    with pytest.raises(FileNotFoundError, match="no such distortion file"):
+        ImageFolder(folder, intrinsics=K, distortion="missing.txt")

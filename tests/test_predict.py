@@ -254,6 +254,21 @@ def test_long_input_slides_windows_and_chains_one_trajectory(tmp_path, fake_chec
     assert torch.allclose(local, expected, atol=1e-5)
 
 
+def test_predict_undistorts_a_lens_given_beside_the_intrinsics(tmp_path, fake_checkpoint):
+    from deepv2cd.geometry.distortion import inner_intrinsics
+
+    inp = write_frames(tmp_path / "clip", 3)
+    (inp / "distortion.txt").write_text("0.2 -0.1 0 0 0\n")
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=trajectory(3))), "--input", str(inp),
+                 "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())["input"]
+    assert summary["distortion"] == [0.2, -0.1, 0.0, 0.0, 0.0]
+    # a pincushion lens: the pinhole camera that sees the frame everywhere has a longer focal length
+    expected = inner_intrinsics((24, 40), [30.0, 30.0, 19.5, 11.5], [0.2, -0.1, 0, 0, 0])
+    assert summary["intrinsics"][0] == pytest.approx(float(expected[0]), rel=1e-4) and summary["intrinsics"][0] > 30
+
+
 def test_bad_input_gives_one_line_and_leaves_nothing(tmp_path, fake_checkpoint, capsys):
     ckpt = fake_checkpoint(FakeModel())
     (tmp_path / "empty").mkdir()
@@ -279,6 +294,9 @@ def test_bad_input_gives_one_line_and_leaves_nothing(tmp_path, fake_checkpoint, 
         (["--input", str(badk)], "intrinsics.txt: malformed intrinsics"),
         (["--input", str(good), "--intrinsics", "1,2"], "intrinsics: malformed intrinsics"),
         (["--input", str(good), "--intrinsics", str(tmp_path / "cam.txt")], "cam.txt: no such intrinsics file"),
+        (["--input", str(good), "--intrinsics", "50,50,20,10", "--distortion", "0.1"], "malformed distortion"),
+        (["--input", str(good), "--intrinsics", "50,50,20,10", "--distortion", str(tmp_path / "lens.txt")],
+         "lens.txt: no such distortion file"),
         (["--input", str(broken), "--checkpoint", str(tmp_path / "missing")], "missing.safetensors"),
         (["--input", str(badk), "--keep", "101"], "--keep"),
     ]

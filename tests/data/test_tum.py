@@ -169,8 +169,10 @@ def test_eval_runs_on_a_tum_sequence(tmp_path, capsys):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["protocol"]["max_depth"] == 10.0 and metrics["count"] == 2
     assert metrics["protocol"]["undistorted"] is True  # the published fr2 calibration has a distortion
-    # every native pixel with depth is evaluated: the frame minus the 4 x 4 hole, twice
-    assert metrics["calibration"]["pixels"] == 2 * (48 * 64 - 16)
+    # every native pixel with depth is evaluated: the frame minus the 4 x 4 hole (as undistorted), twice
+    data = TUMRGBD(seq, frames=3, size=(96, 128), stride=2)
+    with_depth = sum(int((data[i].meta["eval_depth"] > 0).sum()) for i in range(2))
+    assert metrics["calibration"]["pixels"] == with_depth and with_depth > 2 * (48 * 64 - 64)
     assert 0 < metrics["depth"]["abs_rel"] < 1
     assert metrics["poses"]["frames"] == 2 * 4
     trajectory = json.loads((out / "trajectory.json").read_text())["sequences"]["rgbd_dataset_freiburg2_fixture"]
@@ -240,6 +242,7 @@ def test_eval_aligns_the_poses_of_large_tum_frames_at_twice_the_network_size(tmp
     DeepV2cD(config).save(weights)
     seq = tmp_path / "rgbd_dataset_freiburg2_fixture"
     write_tum_sequence(seq, frames=4, size=(96, 128))
+    (seq / "intrinsics.txt").write_text("104 104 63.5 47.5\n")  # a pinhole camera: every pixel kept
     for flag, size in (("--refine-poses", [64, 128]), ("--no-refine-poses", [32, 64])):
         out = tmp_path / flag
         assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq), "--limit", "1",

@@ -25,7 +25,9 @@ frame) replace the model's: the depth is predicted with them, in metres.
 
 Intrinsics (fx fy cx cy, pixels of the original frames): --intrinsics, else intrinsics.txt in the
 folder (beside a video: <name>.intrinsics.txt or intrinsics.txt), else a guess fx = fy = 1.2 W with
-the principal point at the centre (a warning says so).
+the principal point at the centre (a warning says so). A lens that distorts (k1 k2 p1 p2 [k3],
+OpenCV's model): --distortion, else distortion.txt beside the intrinsics file; the frames are then
+undistorted before anything else and the intrinsics written are those of the undistorted frames.
 
 Writes into --out, per keyframe: depth (16-bit PNG in millimetres and .npy in metres), sigma and
 entropy (.npy), colourised PNGs with colour bars, a coloured point cloud (.ply), the window's poses
@@ -63,6 +65,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="predict_out", help="output folder (default: predict_out)")
     p.add_argument("--intrinsics", default=None,
                    help="fx,fy,cx,cy in pixels of the input frames, or a file with the four numbers")
+    p.add_argument("--distortion", default=None,
+                   help="k1,k2,p1,p2[,k3] of the lens (OpenCV's model), or a file; default distortion.txt "
+                        "beside the intrinsics file, else none")
     p.add_argument("--frames", type=int, default=None,
                    help="frames per window (default: all of a short folder, else the model's clip length)")
     p.add_argument("--stride", type=int, default=None, help="frames between keyframes (default: frames // 2)")
@@ -187,7 +192,8 @@ def load_input(args, size: tuple[int, int]):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         folder = ImageFolder(args.input, intrinsics=args.intrinsics, size=size, step=args.every,
-                             max_frames=args.max_frames, crop=getattr(args, "crop", False))
+                             max_frames=args.max_frames, crop=getattr(args, "crop", False),
+                             distortion=getattr(args, "distortion", None))
     notes = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
@@ -316,7 +322,8 @@ def run(args) -> int:
             "input": {"source": str(folder.path), "kind": "video" if folder.is_video else "folder",
                       "frames": total, "size": list(folder.size), "original_size": list(folder.original_size),
                       "intrinsics": [round(v, 4) for v in folder.intrinsics.tolist()],
-                      "intrinsics_source": folder.intrinsics_source, "fps": folder.fps,
+                      "intrinsics_source": folder.intrinsics_source, "distortion": folder.distortion,
+                      "fps": folder.fps,
                       "names": list(folder.names), "every": args.every,
                       "crop": list(folder.crop_box) if folder.crop_box else None},
             "model": model_summary(model, str(checkpoint), True),

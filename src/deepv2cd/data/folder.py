@@ -26,8 +26,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from ..geometry import crop_intrinsics, resize_intrinsics
+from ..geometry.distortion import distortion_map, has_distortion, inner_intrinsics
 from .clip import Clip
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -89,6 +91,25 @@ def parse_intrinsics(text: str, source: str) -> list[float]:
     return [float(v) for v in values]
 
 
+def parse_distortion(text: str, source: str) -> list[float]:
+    """Lens distortion ``k1, k2, p1, p2[, k3]`` (OpenCV's order) from text; ``source`` names it in errors.
+
+    Example:
+        >>> parse_distortion("-0.28, 0.07, 0, 0", "distortion.txt")
+        [-0.28, 0.07, 0.0, 0.0]
+    """
+    lines = [line.split("#", 1)[0] for line in text.splitlines()]
+    tokens = [t for t in re.split(r"[\s,;]+", " ".join(lines)) if t]
+    try:
+        values = [float(t) for t in tokens]
+    except ValueError:
+        values = []
+    if len(values) not in (4, 5) or not all(np.isfinite(values)):
+        raise ValueError(f"{source}: malformed distortion, expected four or five numbers k1 k2 p1 p2 [k3] "
+                         f"(OpenCV's order), got {' '.join(tokens)[:80]!r}")
+    return values
+
+
 def guess_intrinsics(height: int, width: int) -> list[float]:
     """The documented guess for an unknown camera: ``fx = fy = 1.2 W``, principal point at the centre."""
     f = GUESS_FOCAL_FACTOR * width
@@ -126,11 +147,21 @@ class ImageFolder:
         size: ``(H, W)`` to resize every frame to (intrinsics follow); None keeps the frames' size.
         step: keep every ``step``-th frame (a 30 fps video moves little between frames).
         max_frames: keep at most this many frames (after ``step``).
+        crop: centre-crop to ``size``'s aspect ratio before resizing, instead of stretching.
+        distortion: the lens distortion ``k1, k2, p1, p2[, k3]`` of the camera (OpenCV's model, for
+            ``intrinsics``): numbers, a ``"k1,k2,p1,p2"`` string or a text file. None:
+            ``distortion.txt`` beside the intrinsics file (or the folder's, or the video's
+            ``<name>.distortion.txt``) when there is one, else a pinhole camera. Each frame is then
+            undistorted at its original size, before any crop or resize, into the pinhole camera of
+            the same principal point and the least zoom that leaves no pixel empty
+            (:func:`deepv2cd.geometry.distortion.inner_intrinsics`); :attr:`intrinsics` are that
+            camera's.
 
     Attributes:
         frames: ``[T, H, W, 3]`` uint8 numpy array.
         intrinsics: ``[4]`` float32 tensor, in pixels of ``frames``.
         intrinsics_source: ``"argument"``, the intrinsics file's path, or ``"guess"``.
+        distortion: the coefficients undistorted (a list) or None (a pinhole camera).
         names: ``T`` frame names (file names, or ``frame_000123`` for a video).
         fps: frames per second of a video after ``step`` (None for a folder).
         original_size: ``(H, W)`` before resizing.
@@ -147,7 +178,7 @@ class ImageFolder:
 
     def __init__(self, path: str | os.PathLike, intrinsics=None, keyframe: int | None = None,
                  size: tuple[int, int] | None = None, step: int = 1, max_frames: int | None = None,
-                 crop: bool = False) -> None:
+                 crop: bool = False, distortion=None) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such folder or video file")
@@ -166,14 +197,15 @@ class ImageFolder:
         self.original_size: tuple[int, int] = (0, 0)
         self.step = step
         self.source_frames: int | None = None  # a folder's image files (a video's count is not known)
+        self._intrinsics_arg, self._distortion_arg = intrinsics, distortion
+        self._lens: tuple | None = None  # (pinhole intrinsics, sampling grid) once the first frame is read
         if self.is_video:
             frames, self.names, self.fps = self._read_video(step, max_frames)
         else:
             frames, self.names = self._read_folder(step, max_frames)
             self.fps = None
         h0, w0 = self.original_size
-        K, self.intrinsics_source = self._find_intrinsics(intrinsics, h0, w0)
-        K = torch.tensor(K, dtype=torch.float32)
+        K = self._lens[0].float()
         if self.crop_box is not None:
             top, left, h0, w0 = self.crop_box
             K = crop_intrinsics(K, top, left)
@@ -196,6 +228,11 @@ class ImageFolder:
             self.original_size = (frame.shape[0], frame.shape[1])
             if self._crop:
                 self.crop_box = centre_crop_box(self.original_size, self._size)
+            self._lens = self._find_lens(*self.original_size)
+        if self._lens[1] is not None:  # undistorted at the original size, before any crop or resize
+            x = torch.from_numpy(frame).permute(2, 0, 1)[None].float()
+            x = F.grid_sample(x, self._lens[1], mode="bilinear", padding_mode="border", align_corners=False)
+            frame = x[0].permute(1, 2, 0).round().clamp(0, 255).to(torch.uint8).numpy()
         if self.crop_box is not None:
             top, left, h, w = self.crop_box
             frame = frame[top:top + h, left:left + w]
@@ -266,6 +303,39 @@ class ImageFolder:
         fps = float(fps) / step if fps and np.isfinite(fps) and fps > 0 else None
         return frames, names, fps
 
+    def _find_lens(self, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The frames' intrinsics (float64) and, for a distorting lens, the grid that undistorts them."""
+        K, self.intrinsics_source = self._find_intrinsics(self._intrinsics_arg, height, width)
+        dist = self._find_distortion(self._distortion_arg)
+        K = torch.tensor(K, dtype=torch.float64)
+        self.distortion = dist if has_distortion(dist) else None
+        if self.distortion is None:
+            return K, None
+        pinhole = inner_intrinsics((height, width), K, dist)
+        src = distortion_map((height, width), K, dist, pinhole)
+        grid = torch.stack([(src[..., 0] + 0.5) / width * 2 - 1, (src[..., 1] + 0.5) / height * 2 - 1], -1)
+        return pinhole, grid.float()[None]
+
+    def _find_distortion(self, distortion) -> list[float] | None:
+        if distortion is not None:
+            if isinstance(distortion, (str, os.PathLike)) and Path(distortion).is_file():
+                return parse_distortion(Path(distortion).read_text(errors="replace"), str(distortion))
+            if isinstance(distortion, os.PathLike) or (isinstance(distortion, str) and distortion.endswith(".txt")):
+                raise FileNotFoundError(f"{distortion}: no such distortion file")
+            if isinstance(distortion, str):
+                return parse_distortion(distortion, "distortion")
+            values = distortion.tolist() if hasattr(distortion, "tolist") else list(distortion)
+            return parse_distortion(" ".join(str(float(v)) for v in values), "distortion")
+        if self.intrinsics_source == "guess":
+            return None  # no calibration at all: no lens model either
+        beside = Path(self.intrinsics_source).with_name("distortion.txt") if self.intrinsics_source != "argument" \
+            else None
+        own = self.path.with_name(self.path.stem + ".distortion.txt") if self.is_video else self.path / "distortion.txt"
+        for c in (beside, own):
+            if c is not None and c.is_file():
+                return parse_distortion(c.read_text(errors="replace"), str(c))
+        return None
+
     def _find_intrinsics(self, intrinsics, height: int, width: int) -> tuple[list[float], str]:
         if intrinsics is not None:
             if isinstance(intrinsics, (str, os.PathLike)) and Path(intrinsics).is_file():
@@ -295,7 +365,7 @@ class ImageFolder:
         warnings.warn(
             f"{self.path}: no intrinsics given and no {candidates[0].name} found; guessing fx = fy = "
             f"{GUESS_FOCAL_FACTOR} W = {guess[0]:.1f}, cx = {guess[2]:.1f}, cy = {guess[3]:.1f} "
-            "(pass --intrinsics fx,fy,cx,cy for metric results)", UserWarning, stacklevel=3)
+            "(pass --intrinsics fx,fy,cx,cy for metric results)", UserWarning, stacklevel=6)  # the caller's line
         return guess, "guess"
 
     # --- access -----------------------------------------------------------------------------------
@@ -344,7 +414,8 @@ class ImageFolder:
             poses=torch.eye(4).repeat(len(order), 1, 1),
             depth=torch.zeros(h, w),
             meta={"dataset": "folder", "source": str(self.path), "frame_indices": order,
-                  "names": [self.names[i] for i in order], "intrinsics_source": self.intrinsics_source},
+                  "names": [self.names[i] for i in order], "intrinsics_source": self.intrinsics_source,
+                  "distortion": self.distortion},
         )
 
     def __repr__(self) -> str:

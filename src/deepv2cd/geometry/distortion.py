@@ -75,12 +75,13 @@ def distortion_map(size: tuple[int, int], intrinsics, dist, new_intrinsics=None)
 
 
 def inner_intrinsics(size: tuple[int, int], intrinsics, dist) -> torch.Tensor:
-    """``[4]`` float64 ``(s fx, s fy, cx, cy)``: the least zoom ``s >= 1`` whose pinhole image of
-    ``size`` sees the distorted frame (of the same size) at every pixel (to 0.01 pixel).
+    """``[4]`` float64 ``(s fx, s fy, cx, cy)``: the widest pinhole view of ``size`` (the smallest
+    zoom ``s``; below 1 for a barrel lens, above 1 for a pincushion one) whose every pixel centre
+    is seen inside the distorted frame of the same size, to a hundredth of a pixel of focal length.
 
     Example:
         >>> inner_intrinsics((480, 640), [517.3, 516.5, 318.6, 255.3], [0.2624, -0.9531, -0.0054, 0.0026, 1.1633])
-        tensor([550.1127, 549.2620, 318.6000, 255.3000], dtype=torch.float64)
+        tensor([550.9337, 550.0816, 318.6000, 255.3000], dtype=torch.float64)
     """
     H, W = size
     K4 = torch.as_tensor(intrinsics, dtype=torch.float64).reshape(-1)
@@ -89,16 +90,24 @@ def inner_intrinsics(size: tuple[int, int], intrinsics, dist) -> torch.Tensor:
     edge = torch.cat([torch.stack([u, torch.zeros_like(u)], -1), torch.stack([u, torch.full_like(u, H - 1.0)], -1),
                       torch.stack([torch.zeros_like(v), v], -1), torch.stack([torch.full_like(v, W - 1.0), v], -1)])
 
-    def inside(s: float) -> bool:
+    def inside(s: float) -> bool:  # monotone: a larger zoom sees less of the frame
         p = _distorted(edge, K4, dist, torch.cat([K4[:2] * s, K4[2:]]))
-        return bool(((p[:, 0] >= -0.5) & (p[:, 0] <= W - 0.5) & (p[:, 1] >= -0.5) & (p[:, 1] <= H - 0.5)).all())
+        tol = 1e-6  # the identity maps the border onto itself
+        return bool(((p[:, 0] >= -tol) & (p[:, 0] <= W - 1 + tol) & (p[:, 1] >= -tol) & (p[:, 1] <= H - 1 + tol)).all())
 
-    lo, hi = 1.0, 1.0
-    while not inside(hi):
-        lo, hi = hi, hi * 1.25
-        if hi > 10:
-            raise ValueError("distortion: no zoom up to 10x sees the frame everywhere; are the coefficients right?")
-    while (hi - lo) * float(K4[:2].max()) > 0.01:  # bisection to a hundredth of a pixel of focal length
+    if inside(1.0):  # widen the view while every pixel is still seen
+        hi, lo = 1.0, 0.8
+        while inside(lo):
+            hi, lo = lo, lo * 0.8
+            if lo < 0.05:
+                raise ValueError("distortion: the view widens without end; are the coefficients right?")
+    else:  # narrow it until every pixel is seen
+        lo, hi = 1.0, 1.25
+        while not inside(hi):
+            lo, hi = hi, hi * 1.25
+            if hi > 10:
+                raise ValueError("distortion: no zoom up to 10x sees the frame everywhere; are the coefficients right?")
+    while (hi - lo) * float(K4[:2].max()) > 0.01:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if inside(mid) else (mid, hi)
     return torch.cat([K4[:2] * hi, K4[2:]])

@@ -148,6 +148,7 @@ def write_index(out_dir: str | os.PathLike, summary: dict, sections: Sequence[Se
     rows = [
         ["input", inp.get("source")], ["frames", inp.get("frames")], ["size (H x W)", inp.get("size")],
         ["intrinsics fx, fy, cx, cy", inp.get("intrinsics")], ["intrinsics from", inp.get("intrinsics_source")],
+        ["lens distortion undone (k1 k2 p1 p2 k3)", inp.get("distortion") or "none (a pinhole camera)"],
         ["checkpoint", model.get("checkpoint")], ["window frames", opts.get("frames")],
         ["stride", opts.get("stride")], ["iterations", opts.get("iterations")], ["pose mode", opts.get("mode")],
         ["keyframes", len(summary.get("keyframes", []))],

@@ -54,9 +54,11 @@ def evaluate_checkpoint(path: str, poses_root: str, out_dir: Path | None, refine
     synth = build_dataset(DataRequest(name="synthdrive", split="test", frames=cfg.frames, size=size))
     row["synthdrive_test"] = _depth_block(evaluate(model, synth, "synthdrive", None, progress=False, report=False))
     if REAL_DRIVE.is_dir():
+        # as deepv2cd eval does: the poses aligned on the frames at up to refinement_scale x the size
+        alignment = {"alignment_scale": cfg.refinement_scale} if cfg.photometric_refinement else {}
         real = build_dataset(DataRequest(name="kitti-raw", root=str(REAL_DRIVE), split="test",
                                          split_file=str(VAL_SPLIT), frames=cfg.frames, size=size,
-                                         options={"poses_root": poses_root}))
+                                         options={"poses_root": poses_root, **alignment}))
         folder = None if out_dir is None else out_dir / f"real_{Path(path).name}"
         row["real_val"] = _depth_block(evaluate(model, real, "kitti-raw", folder, progress=False, overwrite=True))
     demos = sorted(p for p in (SHARED / "real").glob("kitti_*") if p.is_dir())

@@ -379,3 +379,39 @@ def test_a_model_of_another_aspect_sees_the_camera_s_own_proportions(kitti):
         assert clip.meta["eval_box"] == pytest.approx((top, left, h, w))
     # DeepV2D's aspect keeps DeepV2D's resize-and-crop
     assert ModelView.kitti((H0, W0), (96, 544)).resize == (300, 1088)
+
+
+def test_alignment_frames_are_the_same_view_at_three_times_the_size(kitti):
+    """alignment_scale: the clip also carries its frames at 3x the model's size in the same view,
+    averaged from the native image: shrunk back to the model's size they match the frames the
+    networks see, and the intrinsics of the two sizes are related by the resize alone."""
+    from deepv2cd.data.raster import resize_antialiased
+
+    clip = KITTIRaw(kitti.root, size=(64, 192), alignment_scale=3)[0]
+    big = clip.meta["alignment_images"]
+    assert big.shape == (5, 3, 192, 576)
+    # the same view: shrunk to 64 x 192 by the same averaging resize they agree with the loader's
+    # bilinear frames up to the difference of the two filters
+    back = resize_antialiased(big, (64, 192))
+    assert (back - clip.images).abs().mean() < 3.0
+    # a DeepV2D-sized model cannot get more detail than the 1088-wide resize it crops from
+    deep = KITTIRaw(kitti.root, alignment_scale=3)[0]
+    assert deep.meta["alignment_images"].shape[-2:] == (192, 1088)
+    assert "alignment_images" not in KITTIRaw(kitti.root, size=(64, 192))[0].meta
+    with pytest.raises(ValueError, match="alignment_scale"):
+        KITTIRaw(kitti.root, alignment_scale=0.5)
+
+
+def test_eval_aligns_the_poses_on_the_larger_kitti_frames(kitti, tmp_path):
+    from deepv2cd.models import DeepV2cD, ModelConfig
+
+    torch.manual_seed(0)
+    config = dataclasses.replace(ModelConfig.preset("cpu"), height=64, width=192, frames=3, iterations=1,
+                                 photometric_refinement=True, refinement_scale=3.0)
+    DeepV2cD(config).save(tmp_path / "tiny")
+    for flag, size in (("--refine-poses", [192, 576]), ("--no-refine-poses", None)):
+        out = tmp_path / flag
+        assert main(["eval", "--checkpoint", str(tmp_path / "tiny"), "--data", "kitti-eigen", "--root",
+                     str(kitti.root), "--out", str(out), "--no-report", "--no-progress", "--limit", "1", flag]) == 0
+        protocol = json.loads((out / "metrics.json").read_text())["protocol"]
+        assert protocol["alignment_size"] == size and protocol["size"] == [64, 192]

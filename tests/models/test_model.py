@@ -252,6 +252,38 @@ def test_predict_aligns_a_larger_input_at_twice_the_network_size(model):
         model.with_settings(refinement_scale=0.5)
 
 
+def test_alignment_images_are_aligned_instead_of_the_input(model):
+    """The networks see the input; the poses are aligned on the larger frames given, with the
+    intrinsics scaled to them, one pyramid level more per doubling, in the caller's frame order."""
+    from deepv2cd.geometry import (
+        PhotometricRefinement,
+        refine_poses_photometric,
+        resize_intrinsics,
+        uncertainty_weights,
+    )
+
+    torch.manual_seed(4)
+    small = _images(3)
+    # other content than the input's, so that aligning on it cannot be mistaken for aligning the input
+    big = torch.nn.functional.interpolate(small.roll(5, dims=-1), scale_factor=2.0, mode="bicubic").clamp(0, 255)
+    on = model.with_settings(photometric_refinement=True)
+    plain = on.predict(small, K_TINY, iterations=1, refine_poses=False)
+    fine = on.predict(small, K_TINY, iterations=1, alignment_images=big)
+    K2 = resize_intrinsics(torch.tensor([K_TINY]), (32, 64), (64, 128))
+    up = lambda x: torch.nn.functional.interpolate(x[None], size=(64, 128), mode="bilinear")[0]  # noqa: E731
+    expected, _ = refine_poses_photometric(big[None], up(plain.depth), plain.poses, K2, PhotometricRefinement(levels=4),
+                                           uncertainty_weights(up(plain.sigma) / up(plain.depth)))
+    assert torch.allclose(fine.poses, expected, rtol=1e-4, atol=5e-4)
+    assert torch.equal(fine.depth, plain.depth)
+    assert not torch.allclose(fine.poses, on.predict(small, K_TINY, iterations=1).poses, atol=1e-3)
+    # another keyframe: the frames given follow the caller's order like the images
+    k1 = on.predict(small, K_TINY, iterations=1, keyframe=1, alignment_images=big)
+    k1_same = on.predict(small[[1, 0, 2]], K_TINY, iterations=1, alignment_images=big[[1, 0, 2]])
+    assert torch.allclose(k1.poses[0, [1, 0, 2]], k1_same.poses[0], atol=1e-5)
+    with pytest.raises(ValueError, match="alignment_images: expected the clip's 1 x 3 frames"):
+        on.predict(small, K_TINY, iterations=1, alignment_images=big[:2])
+
+
 def test_depth_after_refinement_gives_the_depth_of_the_poses_returned(model):
     """With depth_after_refinement the depth and sigma are the depth network's through the refined
     poses, i.e. what known poses give; without it they are those of the motion network's poses."""

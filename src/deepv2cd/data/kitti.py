@@ -154,6 +154,10 @@ class KITTIRaw(Dataset):
         clamp_to_split: clamp each clip's window to the run of consecutive split frames around its
             keyframe instead of to the drive, so that clips of a training range and of a validation
             range of one drive never share a frame.
+        alignment_scale: also give each clip, in ``meta["alignment_images"]``, its frames in the same
+            view at up to this many times ``size`` (never above the native crop; the averaging
+            resize), for ``predict(..., alignment_images=)``: ``deepv2cd eval`` aligns the poses on
+            them where the refinement is on, while the networks see the frames they were trained on.
 
     A frame listed in the split whose files are missing is skipped; the count is printed (as the
     published evaluation scripts do) and kept in :attr:`skipped`.
@@ -171,7 +175,8 @@ class KITTIRaw(Dataset):
     def __init__(self, root: str | os.PathLike, split: str = "test", split_file: str | os.PathLike | None = None,
                  frames: int = 5, gt: str = "velodyne", size: tuple[int, int] = (192, 1088),
                  depth_root: str | os.PathLike | None = None, poses: str = "auto",
-                 poses_root: str | os.PathLike | None = None, clamp_to_split: bool = False) -> None:
+                 poses_root: str | os.PathLike | None = None, clamp_to_split: bool = False,
+                 alignment_scale: float | None = None) -> None:
         if split not in ("train", "test") and not (split == "val" and split_file is not None):
             # No validation split is published for the Eigen protocol; a trainer asking for one gets this error.
             raise ValueError(f"split: KITTI raw has 'train' (Eigen train scenes) and 'test' (Eigen test frames), "
@@ -184,6 +189,9 @@ class KITTIRaw(Dataset):
             raise ValueError(f"frames: expected at least 1, got {frames}")
         if len(size) != 2 or min(size) <= 0:
             raise ValueError(f"size: expected a positive (height, width), got {size}")
+        if alignment_scale is not None and (isinstance(alignment_scale, bool) or not alignment_scale >= 1):
+            raise ValueError(f"alignment_scale: expected a number >= 1, got {alignment_scale!r}")
+        self.alignment_scale = None if alignment_scale is None else float(alignment_scale)
         self.root = check_kitti_root(root)
         self.split = split
         self.frames = int(frames)
@@ -401,5 +409,10 @@ class KITTIRaw(Dataset):
             "eval_crop": "garg",
             "poses_valid": True,
         }
+        if self.alignment_scale is not None:
+            top, left, h, w = view.box
+            factor = max(1.0, min(self.alignment_scale, h / self.size[0], w / self.size[1]))
+            big = (round(self.size[0] * factor), round(self.size[1] * factor))
+            meta["alignment_images"] = view.image_at(torch.stack(frames), big)
         return Clip(images=images, intrinsics=intrinsics, poses=self._poses(drive, sample.window, calib),
                     depth=depth, meta=meta)

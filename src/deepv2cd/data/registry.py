@@ -108,7 +108,7 @@ DATASETS: dict[str, Callable[[DataRequest], Dataset]] = {
 
 
 # the keyword options each data set takes beyond the common request fields
-_KITTI_OPTIONS = ("poses", "poses_root", "clamp_to_split")
+_KITTI_OPTIONS = ("poses", "poses_root", "clamp_to_split", "alignment_scale")
 OPTIONS: dict[str, tuple[str, ...]] = {"synthdrive": ("speed",), "synthdrive-lidar": ("speed",),
                                       "synthroom": ("motion",), "synthroom-sensor": ("motion",),
                                       "kitti-eigen": _KITTI_OPTIONS, "kitti-eigen-improved": _KITTI_OPTIONS,

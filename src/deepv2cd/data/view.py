@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 
 from ..geometry import crop_intrinsics, resize_intrinsics
-from .raster import resize_bilinear, resize_nearest
+from .raster import resize_antialiased, resize_bilinear, resize_nearest
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,18 @@ class ModelView:
         top, left, h, w = self.box
         x = x[..., top:top + h, left:left + w]
         x = resize_bilinear(x, self.size)
+        return x.reshape(*lead, *x.shape[-3:])
+
+    def image_at(self, image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """The same view of ``[..., C, h0, w0]`` at another ``size``, by the averaging resize: frames for
+        the photometric alignment, which wants the detail of the native image without its aliasing.
+        Their intrinsics are :meth:`intrinsics` resized from :attr:`size` to ``size``."""
+        if tuple(image.shape[-2:]) != tuple(self.native):
+            raise ValueError(f"image: expected native size {self.native}, got {tuple(image.shape[-2:])}")
+        lead = image.shape[:-3]
+        x = resize_antialiased(image.reshape(-1, *image.shape[-3:]), self.stage1)
+        top, left, h, w = self.box
+        x = resize_antialiased(x[..., top:top + h, left:left + w], size)
         return x.reshape(*lead, *x.shape[-3:])
 
     def nearest(self, values: torch.Tensor) -> torch.Tensor:

@@ -13,7 +13,6 @@ is false (no ground-truth poses) or they are not finite. Sigma's calibration: :m
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import json
 import math
@@ -28,6 +27,7 @@ import torch.nn.functional as F
 
 from ..utils.atomic import atomic_directory, atomic_write_text, json_ready
 from .calibration import CalibrationAccumulator
+from .describe import model_description
 from .metrics import align_prediction, compute_errors, evaluation_mask, mean_metrics
 from .poses import pose_errors, summarize_pose_errors
 from .protocols import Protocol, protocol_for
@@ -142,27 +142,6 @@ def ground_truth(clip) -> tuple[torch.Tensor, torch.Tensor, tuple, torch.Tensor 
     h, w = gt.shape
     dyn = None if clip.dynamic is None else clip.dynamic.detach().cpu().to(torch.bool)
     return gt, torch.ones(h, w, dtype=torch.bool), (0.0, 0.0, float(h), float(w)), dyn, "model"
-
-
-def model_description(model, checkpoint: str | None = None) -> dict:
-    """JSON-ready facts about the model: class, name (DeepV2cD / DeepV2D), config, parameters."""
-    config = getattr(model, "config", None)
-    if config is not None and hasattr(config, "to_dict"):
-        cfg = config.to_dict()
-    elif config is not None and dataclasses.is_dataclass(config):
-        cfg = dataclasses.asdict(config)
-    else:
-        cfg = dict(vars(config)) if config is not None else {}
-    head = cfg.get("uncertainty_head", True)
-    info: dict[str, Any] = {
-        "class": type(model).__name__,
-        "name": "DeepV2cD" if head else "DeepV2D",
-        "checkpoint": checkpoint,
-        "config": cfg,
-    }
-    if isinstance(model, torch.nn.Module):
-        info["parameters"] = int(sum(p.numel() for p in model.parameters()))
-    return info
 
 
 def _clip_name(meta, index: int) -> str:
@@ -378,18 +357,20 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         model.eval()
 
     from ..models.precision import resolve_precision
-    from ..predict import pose_refinement_label, predict_options
+    from ..predict import pose_refinement_label, pose_refinement_used, predict_options
 
     options = predict_options(model, precision, refine_poses)
     if known_poses and "poses" not in inspect.signature(model.predict).parameters:
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
+    takes_alignment = ("alignment_images" in inspect.signature(model.predict).parameters
+                       and pose_refinement_used(model, refine_poses))
     if takes_precision:
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
         options["precision"] = precision = resolve_precision(precision, device_type)
     acc = _Accumulator(protocol)
     shown: list[Sample] = []
-    frames, size, undistorted = None, None, set()
+    frames, size, undistorted, alignment_size = None, None, set(), None
     for i in tqdm(range(n), desc=f"eval {protocol.name}", unit="clip", disable=not progress):
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
@@ -399,6 +380,9 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
             if not clip.meta.get("poses_valid", True) or not torch.isfinite(clip.poses).all():
                 raise ValueError(f"known_poses: clip {i} ({_clip_name(clip.meta, i)}) has no ground-truth poses")
             kwargs["poses"] = clip.poses[None].to(device)
+        elif "alignment_images" in clip.meta and takes_alignment:  # the loader's larger frames for the poses
+            kwargs["alignment_images"] = clip.meta["alignment_images"][None].to(device)
+            alignment_size = list(clip.meta["alignment_images"].shape[-2:])
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
         sample = acc.add(pred, clip)
@@ -420,6 +404,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "poses_given": "ground truth" if known_poses else None,
         "frames": frames,
         "size": list(size) if size else None,
+        "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames
         "undistorted": None if undistorted <= {None} else sorted(undistorted - {None}) == [True],
         "limit": limit,
         "clips": n,

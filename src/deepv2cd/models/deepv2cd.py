@@ -29,7 +29,7 @@ from .inputs import as_clip_images, as_intrinsics, as_poses, resize_clip, resize
 from .motion import FlowOverride, MotionNetwork
 from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
 from .precision import autocast, resolve_precision
-from .refinement import align_poses, extra_levels, refinement_size
+from .refinement import align_poses, alignment_frames, extra_levels
 
 
 class DeepV2cD(nn.Module):
@@ -258,6 +258,7 @@ class DeepV2cD(nn.Module):
         precision: str = "auto",
         refine_poses: bool | None = None,
         poses: Any = None,
+        alignment_images: Any = None,
     ) -> Prediction:
         """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
 
@@ -287,6 +288,8 @@ class DeepV2cD(nn.Module):
                 ``[B, N, 4, 4]`` (GPS/IMU, lidar odometry, motion capture): the depth network runs
                 once with them and the motion network and the refinement not at all; the depth
                 is then metric. The poses returned are these, relative to the keyframe.
+            alignment_images: the same N frames at another (larger) size, same view, for the
+                refinement to align instead of ``images`` resized (a data loader's full frames).
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres, times ``config.sigma_calibration``),
@@ -336,10 +339,10 @@ class DeepV2cD(nn.Module):
                     with autocast(precision, device):
                         d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)
                 if refine_poses:  # through the final depth, at up to refinement_scale x the network's size
-                    ref_size = refinement_size(size, net_size, self.config.refinement_scale) if resized else net_size
-                    ref_clip = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
-                    final = self._refine(ref_clip, d, final, resize_intrinsics(K, size, ref_size),
-                                         PhotometricRefinement(), extra_levels(ref_size, net_size))
+                    ref_clip, ref_K = alignment_frames(clip, K, net_clip, self.config.refinement_scale, resized,
+                                                       alignment_images, order)
+                    final = self._refine(ref_clip, d, final, ref_K, PhotometricRefinement(),
+                                         extra_levels(tuple(ref_clip.shape[-2:]), net_size))
                     if self.config.depth_after_refinement:  # the depth of the poses returned
                         with autocast(precision, device):
                             d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)

@@ -14,7 +14,8 @@ from dataclasses import replace
 
 import torch
 
-from ..geometry import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
+from ..geometry import PhotometricRefinement, refine_poses_photometric, resize_intrinsics, uncertainty_weights
+from .inputs import as_clip_images, resize_clip
 
 
 def refinement_size(input_size: tuple[int, int], net_size: tuple[int, int], scale: float) -> tuple[int, int]:
@@ -33,6 +34,34 @@ def refinement_size(input_size: tuple[int, int], net_size: tuple[int, int], scal
 def extra_levels(size: tuple[int, int], net_size: tuple[int, int]) -> int:
     """Pyramid levels to add at ``size`` so the coarsest level is as coarse as at ``net_size``."""
     return max(0, round(math.log2(size[0] / net_size[0])))
+
+
+def alignment_frames(clip: torch.Tensor, intrinsics: torch.Tensor, net_clip: torch.Tensor, scale: float,
+                     resized: bool, given=None, order: list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The frames ``predict`` aligns the poses on, and their intrinsics.
+
+    Args:
+        clip: ``[B, N, 3, H, W]`` the frames given (keyframe first); intrinsics: ``[B, 4]`` for them.
+        net_clip: the same at the network's size; scale: ``config.refinement_scale``; resized:
+            whether the networks saw ``clip`` resized (else ``net_clip`` is ``clip``).
+        given: other frames of the same views, any size (``predict(..., alignment_images=)``), in
+            the caller's order; ``order`` puts them keyframe first.
+
+    Returns:
+        ``([B, N, 3, h, w], [B, 4])``: ``given`` when there are, else ``clip`` at up to ``scale``
+        times the network's size (never above its own).
+    """
+    size, net_size = tuple(clip.shape[-2:]), tuple(net_clip.shape[-2:])
+    if given is not None:
+        frames = as_clip_images(given)
+        if frames.shape[:2] != clip.shape[:2]:
+            raise ValueError(f"alignment_images: expected the clip's {clip.shape[0]} x {clip.shape[1]} frames, "
+                             f"got {frames.shape[0]} x {frames.shape[1]}")
+        frames = frames[:, order if order is not None else slice(None)].to(clip.device)
+        return frames, resize_intrinsics(intrinsics, size, tuple(frames.shape[-2:]))
+    ref_size = refinement_size(size, net_size, scale) if resized else net_size
+    frames = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
+    return frames, resize_intrinsics(intrinsics, size, ref_size)
 
 
 def align_poses(images: torch.Tensor, depth: torch.Tensor, sigma: torch.Tensor | None, poses: torch.Tensor,

@@ -153,7 +153,7 @@ class ImageFolder:
             ``distortion.txt`` beside the intrinsics file (or the folder's, or the video's
             ``<name>.distortion.txt``) when there is one, else a pinhole camera. Each frame is then
             undistorted at its original size, before any crop or resize, into the pinhole camera of
-            the same principal point and the least zoom that leaves no pixel empty
+            the same principal point and the widest view whose every pixel is seen
             (:func:`deepv2cd.geometry.distortion.inner_intrinsics`); :attr:`intrinsics` are that
             camera's.
 

@@ -9,7 +9,8 @@ poses of ``deepv2cd lidar-poses`` (``--poses-root``):
 
 - the rotation error and translation direction error of the keyframe-to-neighbour pairs for
   identity poses, the motion network's poses (``--no-refine-poses``), and ``predict``'s (the
-  network's, then the photometric alignment);
+  network's, then the photometric alignment on the frames at ``refinement_scale`` times the
+  network's size, as ``deepv2cd eval`` does);
 - the photometric alignment started from the lidar poses themselves, through the predicted depth
   and through the lidar depth (at 3x the network's size): where it ends shows where the
   photometric cost has its minimum, whatever the start;
@@ -83,7 +84,9 @@ def evaluate(path: str, dataset, every: int) -> dict:
         add("identity poses", (identity_rot, [float("nan")] * len(identity_rot)))
         pred = model.predict(images, K, refine_poses=False, precision="fp32")
         add("motion network", pair_errors(pred.poses[0], clip))
-        add("predict (network, then alignment)", pair_errors(model.predict(images, K, precision="fp32").poses[0], clip))
+        # as deepv2cd eval: the poses aligned on the clip's frames at up to refinement_scale x the size
+        aligned = model.predict(images, K, precision="fp32", alignment_images=clip.meta["alignment_images"][None])
+        add("predict (network, then alignment)", pair_errors(aligned.poses[0], clip))
         # the predicted depth scaled to the lidar's, so that the lidar poses' translations fit it
         native = clip.meta["eval_depth"]
         at_native = F.interpolate(pred.depth[None], size=native.shape, mode="nearest")[0, 0]
@@ -138,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = DeepV2cD.from_pretrained(path).config
             data = build_dataset(DataRequest(name="kitti-raw", root=str(DRIVE), split="test", split_file=str(split),
                                              frames=cfg.frames, size=(cfg.height, cfg.width),
-                                             options={"poses_root": args.poses_root}))
+                                             options={"poses_root": args.poses_root,
+                                                      "alignment_scale": cfg.refinement_scale}))
             r = evaluate(path, data, args.every)
             results["checkpoints"][path] = r
             print(f"{path}: {r['pairs']} keyframe-to-neighbour pairs; rotation ° / translation direction °")

@@ -59,25 +59,21 @@ def reference_on_synthdrive(clips: int = 16) -> dict:
 
 
 def reference_on_traffic(poses_root: str) -> dict | None:
-    from PIL import Image
-
+    from deepv2cd.data.kitti_calib import load_kitti_calibration
+    from deepv2cd.data.raster import read_rgb
     from deepv2cd.eval.classical import reference_agreement
+    from deepv2cd.io.poses import read_poses_kitti
 
     poses_file = Path(poses_root) / SEQUENCE / "poses_lidar_image_02.txt"
     if not DRIVE.is_dir() or not poses_file.is_file():
         return None
-    cam = DRIVE / "2011_09_26" / "calib_cam_to_cam.txt"
-    P = next(line for line in cam.read_text().splitlines() if line.startswith("P_rect_02")).split()[1:]
-    P = np.array(P, dtype=np.float64).reshape(3, 4)
-    K = [P[0, 0], P[1, 1], P[0, 2], P[1, 2]]
-    c2w = np.loadtxt(poses_file).reshape(-1, 3, 4)
-    w2c = torch.from_numpy(np.linalg.inv(np.concatenate([c2w, np.tile([[[0, 0, 0, 1.0]]], (len(c2w), 1, 1))], 1)))
+    K = load_kitti_calibration(DRIVE / "2011_09_26", 2, imu=False).intrinsics.tolist()
+    w2c = read_poses_kitti(poses_file)
     frames = DRIVE / SEQUENCE / "image_02" / "data"
     rows = []
     for k in range(2, 51, 3):  # the moving keyframes, as benchmarks/traffic_poses.py
         ids = [k - 2, k - 1, k, k + 1, k + 2]
-        images = torch.stack([torch.from_numpy(np.array(Image.open(frames / f"{i:010d}.png").convert("RGB")))
-                              .permute(2, 0, 1).float() for i in ids])
+        images = torch.stack([read_rgb(frames / f"{i:010d}.png") for i in ids])
         rows += with_truth_rotation(reference_agreement(images, K, {"lidar": w2c[ids]}, keyframe=2), w2c[ids], 2)
     return summarise(rows, ("lidar",), identity_key="truth_rotation_deg")
 

@@ -26,10 +26,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..geometry import crop_intrinsics, resize_intrinsics
-from ..geometry.distortion import distortion_map, has_distortion, inner_intrinsics
+from ..geometry.distortion import UndistortionGrid, has_distortion, inner_intrinsics, resample, undistortion_grid
 from .clip import Clip
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -62,6 +61,12 @@ def centre_crop_box(size: tuple[int, int], target: tuple[int, int]) -> tuple[int
     return (h0 - h) // 2, 0, h, w0
 
 
+def _tokens(text: str) -> list[str]:
+    """The numbers of a small text file: ``#`` starts a comment; spaces, commas, semicolons separate."""
+    lines = [line.split("#", 1)[0] for line in text.splitlines()]
+    return [t for t in re.split(r"[\s,;]+", " ".join(lines)) if t]
+
+
 def parse_intrinsics(text: str, source: str) -> list[float]:
     """Four numbers ``fx, fy, cx, cy`` from text (or a 3x3 camera matrix); ``source`` names it in errors.
 
@@ -71,8 +76,7 @@ def parse_intrinsics(text: str, source: str) -> list[float]:
         >>> parse_intrinsics("500 500\\n319.5 239.5", "intrinsics.txt")
         [500.0, 500.0, 319.5, 239.5]
     """
-    lines = [line.split("#", 1)[0] for line in text.splitlines()]
-    tokens = [t for t in re.split(r"[\s,;]+", " ".join(lines)) if t]
+    tokens = _tokens(text)
     try:
         values = [float(t) for t in tokens]
     except ValueError:
@@ -98,8 +102,7 @@ def parse_distortion(text: str, source: str) -> list[float]:
         >>> parse_distortion("-0.28, 0.07, 0, 0", "distortion.txt")
         [-0.28, 0.07, 0.0, 0.0]
     """
-    lines = [line.split("#", 1)[0] for line in text.splitlines()]
-    tokens = [t for t in re.split(r"[\s,;]+", " ".join(lines)) if t]
+    tokens = _tokens(text)
     try:
         values = [float(t) for t in tokens]
     except ValueError:
@@ -198,7 +201,7 @@ class ImageFolder:
         self.step = step
         self.source_frames: int | None = None  # a folder's image files (a video's count is not known)
         self._intrinsics_arg, self._distortion_arg = intrinsics, distortion
-        self._lens: tuple | None = None  # (pinhole intrinsics, sampling grid) once the first frame is read
+        self._lens: tuple | None = None  # (pinhole intrinsics, undistortion grid) once the first frame is read
         if self.is_video:
             frames, self.names, self.fps = self._read_video(step, max_frames)
         else:
@@ -230,9 +233,8 @@ class ImageFolder:
                 self.crop_box = centre_crop_box(self.original_size, self._size)
             self._lens = self._find_lens(*self.original_size)
         if self._lens[1] is not None:  # undistorted at the original size, before any crop or resize
-            x = torch.from_numpy(frame).permute(2, 0, 1)[None].float()
-            x = F.grid_sample(x, self._lens[1], mode="bilinear", padding_mode="border", align_corners=False)
-            frame = x[0].permute(1, 2, 0).round().clamp(0, 255).to(torch.uint8).numpy()
+            x = resample(torch.from_numpy(frame).permute(2, 0, 1), self._lens[1])
+            frame = x.permute(1, 2, 0).round().clamp(0, 255).to(torch.uint8).numpy()
         if self.crop_box is not None:
             top, left, h, w = self.crop_box
             frame = frame[top:top + h, left:left + w]
@@ -303,7 +305,7 @@ class ImageFolder:
         fps = float(fps) / step if fps and np.isfinite(fps) and fps > 0 else None
         return frames, names, fps
 
-    def _find_lens(self, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _find_lens(self, height: int, width: int) -> tuple[torch.Tensor, UndistortionGrid | None]:
         """The frames' intrinsics (float64) and, for a distorting lens, the grid that undistorts them."""
         K, self.intrinsics_source = self._find_intrinsics(self._intrinsics_arg, height, width)
         dist = self._find_distortion(self._distortion_arg)
@@ -311,10 +313,8 @@ class ImageFolder:
         self.distortion = dist if has_distortion(dist) else None
         if self.distortion is None:
             return K, None
-        pinhole = inner_intrinsics((height, width), K, dist)
-        src = distortion_map((height, width), K, dist, pinhole)
-        grid = torch.stack([(src[..., 0] + 0.5) / width * 2 - 1, (src[..., 1] + 0.5) / height * 2 - 1], -1)
-        return pinhole, grid.float()[None]
+        pinhole = inner_intrinsics((height, width), K, dist)  # every pixel seen: no empty border
+        return pinhole, undistortion_grid((height, width), K, dist, pinhole)
 
     def _find_distortion(self, distortion) -> list[float] | None:
         if distortion is not None:

@@ -381,7 +381,8 @@ class KITTIRaw(Dataset):
                 raise ValueError(f"{drive.image(k)}: size {tuple(image.shape[-2:])} differs from the keyframe's "
                                  f"{native}")
         view = ModelView.kitti(native, self.size)
-        images = view.image(torch.stack(frames))
+        stacked = torch.stack(frames)
+        images = view.image(stacked)
         intrinsics = view.intrinsics(torch.from_numpy(calib.intrinsics)).float()
 
         if self.gt == "velodyne":
@@ -409,10 +410,10 @@ class KITTIRaw(Dataset):
             "eval_crop": "garg",
             "poses_valid": True,
         }
-        if self.alignment_scale is not None:
-            top, left, h, w = view.box
-            factor = max(1.0, min(self.alignment_scale, h / self.size[0], w / self.size[1]))
-            big = (round(self.size[0] * factor), round(self.size[1] * factor))
-            meta["alignment_images"] = view.image_at(torch.stack(frames), big)
+        if self.alignment_scale is not None:  # as predict sizes its alignment, from the crop's size
+            from ..models.refinement import refinement_size
+
+            big = refinement_size(tuple(view.box[2:]), self.size, self.alignment_scale)
+            meta["alignment_images"] = view.image_at(stacked, big)
         return Clip(images=images, intrinsics=intrinsics, poses=self._poses(drive, sample.window, calib),
                     depth=depth, meta=meta)

@@ -39,7 +39,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..geometry.camera import resize_intrinsics
-from ..geometry.distortion import has_distortion, inner_intrinsics, undistort_image
+from ..geometry.distortion import has_distortion, inner_intrinsics, resample, undistortion_grid
 from ..io.poses import read_poses_tum
 from .clip import Clip
 from .raster import read_png_uint16, read_rgb, resize_antialiased, resize_nearest
@@ -294,7 +294,8 @@ class TUMRGBD(Dataset):
             raise ValueError(f"undistort: expected true or false, got {undistort!r}")
         self.frames, self.stride, self.size, self.max_depth = int(frames), int(stride), size, float(max_depth)
         self.undistort = undistort
-        self._zoomed: dict = {}  # (sequence folder, native size) -> the undistorted frames' intrinsics
+        # (sequence folder, native size) -> the undistorted frames' intrinsics and the grid that makes them
+        self._lenses: dict = {}
         self.sequences = [TUMSequence.read(p, intrinsics, max_difference) for p in find_sequences(Path(root))]
         self.samples = [(s, k) for s, seq in enumerate(self.sequences) for k in range(0, len(seq.frames),
                                                                                       keyframe_step)]
@@ -327,16 +328,20 @@ class TUMRGBD(Dataset):
             K = resize_intrinsics(K, TUM_SIZE, native)  # the published values are for 640 x 480 frames
         return K
 
+    def _lens(self, seq: TUMSequence, native: tuple[int, int]):
+        """``(intrinsics, grid)`` of the undistorted frames at the native size, made once per sequence:
+        the least zoom that leaves no pixel empty, and the undistortion grid into it."""
+        key = (seq.folder, native)
+        if key not in self._lenses:
+            K = self._native_intrinsics(seq, native)
+            pinhole = inner_intrinsics(native, K, seq.distortion)
+            self._lenses[key] = (pinhole, undistortion_grid(native, K, seq.distortion, pinhole))
+        return self._lenses[key]
+
     def _pinhole_intrinsics(self, seq: TUMSequence, native: tuple[int, int]) -> torch.Tensor:
         """The intrinsics of the frames as the clips hold them, at the native size: the recorded
-        ones, or where the frames are undistorted the least zoom that leaves no pixel empty."""
-        K = self._native_intrinsics(seq, native)
-        if not self._undistorts(seq):
-            return K
-        key = (seq.folder, native)
-        if key not in self._zoomed:
-            self._zoomed[key] = inner_intrinsics(native, K, seq.distortion)
-        return self._zoomed[key]
+        ones, or those of the undistorted frames."""
+        return self._lens(seq, native)[0] if self._undistorts(seq) else self._native_intrinsics(seq, native)
 
     def _intrinsics(self, seq: TUMSequence, native: tuple[int, int], size: tuple[int, int]) -> torch.Tensor:
         return resize_intrinsics(self._pinhole_intrinsics(seq, native), native, size).float()
@@ -349,8 +354,7 @@ class TUMRGBD(Dataset):
         their native size where the camera distorts, as they are otherwise."""
         if not self._undistorts(seq):
             return x
-        return undistort_image(x, self._native_intrinsics(seq, native), seq.distortion, mode,
-                               new_intrinsics=self._pinhole_intrinsics(seq, native))[0]
+        return resample(x, self._lens(seq, native)[1], mode)
 
     def _window(self, k: int, length: int) -> list[int]:
         return [min(max(k + o * self.stride, 0), length - 1) for o in window_offsets(self.frames)]

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..geometry import intrinsics_matrix, rotation_angle
+
 # A pair is trusted with at least this many RANSAC inliers making up at least this share of the
 # ratio-test matches: on the demo clips the KITTI pairs have 290-530 inliers at 75-85 %, the blurred
 # ScanNet ones 15-37 at 25-60 %, where the solution changes from one RANSAC seed to the next.
@@ -86,8 +88,7 @@ def _grey_uint8(image) -> np.ndarray:
 def _camera_matrix(K) -> np.ndarray:
     k = np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K, dtype=np.float64)
     if k.shape == (4,):
-        fx, fy, cx, cy = k
-        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        return intrinsics_matrix(torch.from_numpy(k)).numpy()
     if k.shape != (3, 3):
         raise ValueError(f"K: expected (fx, fy, cx, cy) or a 3x3 matrix, got shape {list(k.shape)}")
     return k
@@ -136,8 +137,10 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
 
 def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle in degrees of the rotation between two ``[4, 4]`` (or ``[3, 3]``) poses' rotations."""
-    d = a[:3, :3].T @ b[:3, :3]
-    return math.degrees(math.acos(float(np.clip((np.trace(d) - 1) / 2, -1.0, 1.0))))
+    d = np.eye(4)
+    d[:3, :3] = np.asarray(a)[:3, :3].T @ np.asarray(b)[:3, :3]
+    # the geodesic angle by atan2 (geometry.rotation_angle): acos of the trace loses small angles
+    return math.degrees(float(rotation_angle(torch.from_numpy(d))))
 
 
 def direction_deg(a: np.ndarray, b: np.ndarray) -> float:

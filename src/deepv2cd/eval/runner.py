@@ -360,11 +360,11 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     from ..predict import pose_refinement_label, pose_refinement_used, predict_options
 
     options = predict_options(model, precision, refine_poses)
-    if known_poses and "poses" not in inspect.signature(model.predict).parameters:
+    takes = inspect.signature(model.predict).parameters
+    if known_poses and "poses" not in takes:
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
-    takes_alignment = ("alignment_images" in inspect.signature(model.predict).parameters
-                       and pose_refinement_used(model, refine_poses))
+    takes_alignment = "alignment_images" in takes and pose_refinement_used(model, refine_poses)
     if takes_precision:
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
         options["precision"] = precision = resolve_precision(precision, device_type)
@@ -405,7 +405,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "frames": frames,
         "size": list(size) if size else None,
         "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames
-        "undistorted": None if undistorted <= {None} else sorted(undistorted - {None}) == [True],
+        "undistorted": None if undistorted <= {None} else (undistorted - {None}) == {True},
         "limit": limit,
         "clips": n,
         "sparsification": (f"per image, {protocol.steps} steps removing {100 / protocol.steps:g} % of the pixels "

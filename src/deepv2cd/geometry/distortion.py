@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from kornia.geometry.calibration import distort_points
 
-from .._checks import check_intrinsics
+from .camera import intrinsics_matrix
 
 
 def _as_distortion(dist) -> torch.Tensor:
@@ -50,9 +50,7 @@ def _matrix(intrinsics, name: str) -> torch.Tensor:
     K4 = torch.as_tensor(intrinsics, dtype=torch.float64).reshape(-1)
     if K4.numel() != 4:
         raise ValueError(f"{name}: expected (fx, fy, cx, cy), got {K4.numel()} values")
-    check_intrinsics(name, K4)
-    fx, fy, cx, cy = K4.tolist()
-    return torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    return intrinsics_matrix(K4)
 
 
 def _distorted(points: torch.Tensor, intrinsics, dist, new_intrinsics=None) -> torch.Tensor:
@@ -130,17 +128,40 @@ def undistort_image(image: torch.Tensor, intrinsics, dist, mode: str = "bilinear
         ``(image, valid)``: the resampled image (pixels whose source lies outside the frame are 0)
         and ``valid`` ``[H, W]`` bool, where the source lies inside.
     """
-    if mode not in ("bilinear", "nearest"):
-        raise ValueError(f"mode: expected 'bilinear' or 'nearest', got {mode!r}")
     if image.dim() not in (3, 4):
         raise ValueError(f"image: expected [C, H, W] or [B, C, H, W], got shape {list(image.shape)}")
-    batch = image if image.dim() == 4 else image[None]
-    H, W = batch.shape[-2:]
+    grid = undistortion_grid(tuple(image.shape[-2:]), intrinsics, dist, new_intrinsics)
+    return resample(image, grid, mode), grid.valid
+
+
+class UndistortionGrid:
+    """Where every pixel of the pinhole image samples the distorted frame: ``grid`` ``[1, H, W, 2]``
+    in ``grid_sample``'s normalised coordinates (float32) and ``valid`` ``[H, W]``, where the source
+    lies inside the frame. Made once per camera (:func:`undistortion_grid`), applied to every frame
+    by :func:`resample`."""
+
+    def __init__(self, grid: torch.Tensor, valid: torch.Tensor) -> None:
+        self.grid, self.valid = grid, valid
+
+
+def undistortion_grid(size: tuple[int, int], intrinsics, dist, new_intrinsics=None) -> UndistortionGrid:
+    """The :class:`UndistortionGrid` of frames of ``size`` (arguments as :func:`distortion_map`)."""
+    H, W = size
     src = distortion_map((H, W), intrinsics, dist, new_intrinsics)
     # pixel centres at integer positions: normalised = (u + 0.5) / W * 2 - 1 (align_corners=False)
     grid = torch.stack([(src[..., 0] + 0.5) / W * 2 - 1, (src[..., 1] + 0.5) / H * 2 - 1], dim=-1)
     valid = (src[..., 0] >= -0.5) & (src[..., 0] <= W - 0.5) & (src[..., 1] >= -0.5) & (src[..., 1] <= H - 0.5)
-    grid = grid.to(torch.float32)[None].expand(batch.shape[0], H, W, 2)
-    out = F.grid_sample(batch.float(), grid, mode=mode, padding_mode="zeros", align_corners=False)
-    out = out * valid.to(out.dtype)
-    return (out if image.dim() == 4 else out[0]), valid
+    return UndistortionGrid(grid.to(torch.float32)[None], valid)
+
+
+def resample(image: torch.Tensor, grid: UndistortionGrid, mode: str = "bilinear") -> torch.Tensor:
+    """``[C, H, W]`` or ``[B, C, H, W]`` resampled by ``grid`` (float32; 0 where the source lies outside)."""
+    if mode not in ("bilinear", "nearest"):
+        raise ValueError(f"mode: expected 'bilinear' or 'nearest', got {mode!r}")
+    batch = image if image.dim() == 4 else image[None]
+    if tuple(batch.shape[-2:]) != tuple(grid.valid.shape):
+        raise ValueError(f"image: expected the grid's size {tuple(grid.valid.shape)}, got {tuple(batch.shape[-2:])}")
+    g = grid.grid.expand(batch.shape[0], *grid.grid.shape[1:])
+    out = F.grid_sample(batch.float(), g, mode=mode, padding_mode="zeros", align_corners=False)
+    out = out * grid.valid.to(out.dtype)
+    return out if image.dim() == 4 else out[0]

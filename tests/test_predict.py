@@ -354,6 +354,21 @@ def test_refine_poses_option_reaches_the_model_and_the_summary(tmp_path, tiny_ch
                      "--no-progress", "--device", "cpu", flag]) == 0
         assert json.loads((out / "summary.json").read_text())["input"]["size"] == list(size)
         assert np.load(out / "kf_000000" / "depth.npy").shape == size
+    # --refinement-scale overrides the model's: 1.5 x the network's 32 x 96 is 48 x 144, and the
+    # summary says which scale aligned the poses
+    out = tmp_path / "big-x1.5"
+    assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(big), "--out", str(out),
+                 "--no-progress", "--device", "cpu", "--refine-poses", "--refinement-scale", "1.5"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["input"]["size"] == [48, 144] and summary["options"]["refinement_scale"] == 1.5
+    assert np.load(out / "kf_000000" / "depth.npy").shape == (48, 144)
+    for bad in ("0.5", "inf", "nan"):
+        capsys.readouterr()
+        rc = main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(big), "--out",
+                   str(tmp_path / f"bad{bad}"), "--no-progress", "--refinement-scale", bad])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and "--refinement-scale: expected a finite number >= 1" in err[-1], err
+        assert not (tmp_path / f"bad{bad}").exists()
     # a model without the refinement refuses the option in one line instead of ignoring it
     capsys.readouterr()
     rc = main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=trajectory(3))), "--input", str(inp),

@@ -42,6 +42,11 @@ def test_eval_with_pose_refinement_records_it_and_changes_the_poses(checkpoint, 
     assert on["protocol"]["pose_refinement"].startswith("photometric") and off["protocol"]["pose_refinement"] == "none"
     assert on["depth"]["abs_rel"] == off["depth"]["abs_rel"]  # the depth is not touched
     assert on["poses"]["rot_deg"] != off["poses"]["rot_deg"]
+    assert on["protocol"]["refinement_scale"] == 2.0 and off["protocol"]["refinement_scale"] is None
+    out = tmp_path / "x3"
+    assert main(["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--limit", "1", "--out",
+                 str(out), "--no-report", "--no-progress", "--refine-poses", "--refinement-scale", "3"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["protocol"]["refinement_scale"] == 3.0
 
 
 def _one_line_error(capsys, argv):

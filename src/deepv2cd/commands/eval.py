@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from .predict import add_refinement_scale_argument, with_refinement_scale
+
 NAME = "eval"
 HELP = "evaluate a checkpoint on a data set (metrics.json and a report)"
 DESCRIPTION = """\
@@ -65,6 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
+    add_refinement_scale_argument(p)
     p.add_argument("--known-poses", action="store_true",
                    help="give the model the ground-truth poses: the depth with known poses (DeepV2D's "
                         "'with ground-truth poses' rows); no pose errors")
@@ -238,7 +241,7 @@ def run(args) -> int:
 
     from ..models import DeepV2cD
 
-    model = DeepV2cD.from_pretrained(str(stem))
+    model = with_refinement_scale(DeepV2cD.from_pretrained(str(stem)), args.refinement_scale)
     if args.compile:
         model.compile_networks()
     cfg = model.config

@@ -17,8 +17,9 @@ A short input (a folder of at most 10 frames, or at most --frames frames) is one
 is cut into windows of --frames frames, one per keyframe every --stride frames, with the keyframe in
 the middle of its window, and the windows are chained into one trajectory. Frames are resized to the
 model's input size and the intrinsics scaled with them; with the pose refinement on (the shipped
-models) they are read at up to twice that size, where the poses are aligned, and the maps are
-written at that size.
+models) they are read at up to --refinement-scale times that size (the model's setting: 3 for the
+driving model, 2 for the indoor one), where the poses are aligned, and the maps are written at
+that size.
 
 Known poses (--poses: GPS/IMU, lidar odometry, a KITTI odometry or TUM file, one pose per input
 frame) replace the model's: the depth is predicted with them, in metres.
@@ -91,6 +92,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-poses", action=argparse.BooleanOptionalAction, default=None,
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
+    add_refinement_scale_argument(p)
     p.add_argument("--poses", default=None,
                    help="known camera poses, one per input frame in order (GPS/IMU, lidar odometry): a KITTI "
                         "odometry file (12 numbers a line) or a TUM trajectory (timestamp tx ty tz qx qy qz qw), "
@@ -100,6 +102,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="torch.compile the convolutional layers (slow first call; off by default)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_refinement_scale_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--refinement-scale", type=float, default=None, metavar="X",
+                   help="align the poses at up to X times the network's size, never above the frames' own "
+                        "(default: the model's, 3 driving / 2 indoor; 1 = the network's size). Larger is "
+                        "slower and, on KITTI-size frames, a little more accurate (docs/predict.md)")
+
+
+def with_refinement_scale(model, scale: float | None):
+    """``model`` aligning its poses at up to ``scale`` times the network's size (None: as it is)."""
+    if scale is None:
+        return model
+    if not scale >= 1.0 or scale == float("inf"):
+        raise ValueError(f"--refinement-scale: expected a finite number >= 1, got {scale}")
+    if not hasattr(model, "with_settings"):
+        raise ValueError(f"--refinement-scale: {type(model).__name__} has no photometric pose refinement")
+    return model.with_settings(refinement_scale=float(scale))
 
 
 def _repo_root() -> Path:
@@ -281,7 +301,7 @@ def run(args) -> int:
     check_out(args.out, args.overwrite)
     device = pick_device(args.device)
 
-    model = load_model(checkpoint, device)
+    model = with_refinement_scale(load_model(checkpoint, device), args.refinement_scale)
     if args.compile:
         model.compile_networks()
     cfg = model.config
@@ -332,6 +352,7 @@ def run(args) -> int:
                         "iterations": args.iterations or getattr(cfg, "iterations", None), "mode": mode,
                         "keep": args.keep, "precision": precision,
                         "pose_refinement": refine,
+                        "refinement_scale": float(cfg.refinement_scale) if refine else None,
                         "poses": "given: " + str(Path(args.poses).resolve()) if known is not None else "model"},
             **result,
         }

@@ -405,6 +405,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "frames": frames,
         "size": list(size) if size else None,
         "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames
+        "refinement_scale": (getattr(model.config, "refinement_scale", None)
+                             if not known_poses and pose_refinement_used(model, refine_poses) else None),
         "undistorted": None if undistorted <= {None} else (undistorted - {None}) == {True},
         "limit": limit,
         "clips": n,

@@ -21,8 +21,8 @@ the pose given keeps the pose given.
 Why: the learned Flow-SE3 updates correct the pose network's poses by a few tenths of a pixel at
 the network's resolution; on real video the remaining misalignment is often a pixel or more (about
 half a degree at 192 pixels across a KITTI frame). The grey levels themselves pin it down to a
-fraction of that (``predict`` aligns the frames at up to twice the network's size,
-:mod:`deepv2cd.models.refinement`).
+fraction of that (``predict`` aligns the frames at up to ``refinement_scale`` times the network's
+size, :mod:`deepv2cd.models.refinement`).
 """
 
 from __future__ import annotations

@@ -283,7 +283,8 @@ class DeepV2cD(nn.Module):
                 depth (:func:`deepv2cd.geometry.refine_poses_photometric`); None takes
                 ``config.photometric_refinement`` (on in the shipped driving and indoor models).
                 Frames larger than the network's size are aligned at up to
-                ``config.refinement_scale`` (2) times it, through the depth and sigma resized.
+                ``config.refinement_scale`` times it (3 driving, 2 indoor), through the depth and
+                sigma resized.
             poses: known world-to-camera poses of the frames in metres, ``[N, 4, 4]`` or
                 ``[B, N, 4, 4]`` (GPS/IMU, lidar odometry, motion capture): the depth network runs
                 once with them and the motion network and the refinement not at all; the depth

@@ -120,6 +120,17 @@ def fake_checkpoint(tmp_path, monkeypatch):
 # --- windows and chaining ---------------------------------------------------------------------------
 
 
+def test_keyframe_parallax_takes_the_neighbour_that_moves_most():
+    from deepv2cd.predict import keyframe_parallax
+
+    depth = torch.full((12, 16), 10.0)
+    K = torch.tensor([100.0, 100.0, 7.5, 5.5])
+    poses = torch.eye(4).repeat(3, 1, 1)
+    poses[0, 0, 3], poses[2, 0, 3] = 0.1, -0.3  # keyframe in the middle: its neighbours 0.1 and 0.3 m away
+    assert keyframe_parallax(depth, poses, K, keyframe=1) == pytest.approx(100.0 * 0.3 / 10.0, rel=1e-6)
+    assert keyframe_parallax(depth, torch.eye(4).repeat(3, 1, 1), K, keyframe=1) == 0.0
+
+
 def test_plan_windows():
     assert plan_windows(4, frames=5) == [Window((0, 1, 2, 3), 0)]
     assert plan_windows(4, frames=5, keyframe=2) == [Window((0, 1, 2, 3), 2)]
@@ -218,6 +229,21 @@ def test_predict_writes_every_output(tmp_path, fake_checkpoint, capsys):
     page = (out / "index.html").read_text()
     assert "kf_000000/points.ply" in page and "trajectory_kitti.txt" in page
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_a_camera_that_does_not_move_is_a_recorded_warning(tmp_path, fake_checkpoint, capsys):
+    inp = write_frames(tmp_path / "clip", 5)
+    still = torch.eye(4, dtype=torch.float64).repeat(5, 1, 1)
+    for truth, warned in ((still, True), (trajectory(5), False)):
+        out = tmp_path / f"out{warned}"
+        assert main(["predict", "--checkpoint", fake_checkpoint(FakeModel(truth=truth)), "--input", str(inp),
+                     "--out", str(out), "--no-progress"]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        stats = summary["keyframes"][0]["stats"]
+        assert (stats["parallax_px"] == 0.0) == warned and (stats["parallax_px"] > 1.0) != warned
+        hits = [w for w in summary["warnings"] if "the camera hardly moved" in w]
+        assert bool(hits) == warned, summary["warnings"]
+        assert ("the camera hardly moved" in capsys.readouterr().err) == warned
 
 
 def test_model_without_uncertainty_head_keeps_points_by_entropy(tmp_path, fake_checkpoint):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .geometry import se3_inverse, warp
+from .geometry import se3_inverse, translation_parallax, warp
 from .io.poses import camera_motion  # noqa: F401  (public here too, as before)
 
 
@@ -275,6 +275,30 @@ def photometric_error(images: torch.Tensor, depth: torch.Tensor, poses: torch.Te
     return {k: v / max(n - 1, 1) for k, v in sums.items()}
 
 
+def keyframe_parallax(depth: torch.Tensor, poses: torch.Tensor, intrinsics: torch.Tensor, keyframe: int) -> float:
+    """The parallax the depth could rest on: for the neighbour whose translation moves the keyframe's
+    pixels most, the median of that displacement (:func:`~deepv2cd.geometry.translation_parallax`).
+
+    Args:
+        depth: ``[H, W]`` the keyframe's depth; poses: ``[n, 4, 4]`` world-to-camera poses of the
+            window (same length unit); intrinsics: ``[4]`` for ``depth``'s size; keyframe: its
+            position in ``poses``.
+
+    Returns:
+        Pixels of ``depth``'s size (0 for a window with no neighbour).
+    """
+    d = depth.double()[None]
+    K = torch.as_tensor(intrinsics, dtype=torch.float64).reshape(1, 4)
+    g = poses.double()
+    best = 0.0
+    for j in range(g.shape[0]):
+        if j != keyframe:
+            p, valid = translation_parallax(d, (g[j] @ se3_inverse(g[keyframe]))[None], K, return_valid=True)
+            if valid.any():
+                best = max(best, float(p[valid].median()))
+    return best
+
+
 def range_end_share(depth: torch.Tensor, min_depth: float, max_depth: float, margin: float = 0.05) -> float:
     """Share of pixels whose depth lies within ``margin`` of the range's length from either end.
 
@@ -356,6 +380,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
                                       binary_ply=binary_ply))
         if hasattr(cfg, "min_depth") and hasattr(cfg, "max_depth"):
             entries[-1]["stats"]["at_range_ends"] = range_end_share(result.depth, cfg.min_depth, cfg.max_depth)
+        entries[-1]["stats"]["parallax_px"] = keyframe_parallax(result.depth, result.poses, intrinsics,
+                                                                result.window.position)
         window_poses.append((result.window, result.poses))
         if keep_results:
             kept.append(result)

@@ -15,6 +15,7 @@ from deepv2cd.geometry import (
     se3_exp,
     se3_inverse,
     transform_points,
+    translation_parallax,
 )
 
 K = torch.tensor([[120.0, 110.0, 31.5, 23.25]], dtype=torch.float64)
@@ -124,3 +125,36 @@ def test_bad_inputs_name_the_argument():
         project(torch.ones(1, 5, 3), torch.tensor([[float("nan"), 1.0, 2.0, 2.0]]))
     with pytest.raises(ValueError, match="T_ij"):
         reproject(torch.ones(1, 4, 4), torch.eye(3)[None], torch.tensor([[1.0, 1.0, 2.0, 2.0]]))
+
+
+def test_translation_parallax_closed_forms():
+    """A turn gives no parallax at any depth; a sideways step over a wall at Z gives fx t / Z; a step
+    forward moves a pixel by its distance from the principal point times t / (Z - t)."""
+    depth = _depth()
+    turn = se3_exp(torch.tensor([[0.0, 0.0, 0.0, 0.05, -0.08, 0.02]], dtype=torch.float64))
+    assert translation_parallax(depth, turn, K).abs().max() < 1e-9
+    wall = torch.full((1, 24, 32), 4.0, dtype=torch.float64)
+    side = torch.eye(4, dtype=torch.float64)[None].clone()
+    side[0, 0, 3] = 0.2
+    p, valid = translation_parallax(wall, side, K, return_valid=True)
+    assert valid.all() and torch.allclose(p, torch.full_like(p, 120.0 * 0.2 / 4.0), atol=1e-9)
+    ahead = torch.eye(4, dtype=torch.float64)[None].clone()
+    ahead[0, 2, 3] = -0.5  # the point comes 0.5 m closer: x' - c = (x - c) Z / (Z - 0.5)
+    uv = pixel_grid(24, 32, torch.float64)
+    radius = torch.stack([(uv[..., 0] - K[0, 2]), (uv[..., 1] - K[0, 3])], -1).norm(dim=-1)
+    expected = radius * (4.0 / 3.5 - 1.0)
+    assert torch.allclose(translation_parallax(wall, ahead, K)[0], expected, atol=1e-9)
+
+
+def test_translation_parallax_matches_kornia_under_a_general_motion():
+    kc = pytest.importorskip("kornia.geometry.camera")
+    depth = _depth()
+    T = se3_exp(torch.tensor([[0.3, -0.1, 0.4, 0.04, -0.06, 0.03]], dtype=torch.float64))
+    Km = torch.tensor([[120.0, 0, 31.5], [0, 110.0, 23.25], [0, 0, 1]], dtype=torch.float64)
+    uv = pixel_grid(24, 32, torch.float64).reshape(-1, 2)
+    X = kc.unproject_points(uv, depth.reshape(-1, 1), Km, normalize=False)
+    R, t = T[0, :3, :3], T[0, :3, 3]
+    moved = kc.project_points(X @ R.T + t, Km)
+    turned = kc.project_points(X @ R.T, Km)
+    expected = (moved - turned).norm(dim=-1).reshape(1, 24, 32)
+    assert torch.allclose(translation_parallax(depth, T, K), expected, atol=1e-8)

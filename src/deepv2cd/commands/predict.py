@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -52,6 +53,9 @@ DEFAULT_MODEL = "driving"
 DEFAULT_CHECKPOINT = SHIPPED_MODELS[DEFAULT_MODEL][0]
 # most of the depth within 5 % of the range's ends: the scene is likely outside what the model knows
 RANGE_END_WARNING = 0.5
+# Below this parallax (pixels at the network's size) the cost volume cannot tell depths apart: a car
+# standing at a light reads 0.01-0.07 px, the moving KITTI demo clips 17-18, NYU / ScanNet 3-5.
+PARALLAX_WARNING_PX = 0.5
 # A folder this short is taken as one clip, as DeepV2D's demo clips (5 or 8 frames) are.
 SINGLE_CLIP_MAX = 10
 
@@ -175,6 +179,24 @@ def range_warning(keyframes: list[dict], checkpoint: Path, cfg) -> str | None:
     return (f"{100 * share:.0f} % of the predicted depth lies at the ends of the model's range "
             f"({cfg.min_depth:g}-{cfg.max_depth:g} m): the scene is probably outside what {checkpoint.name} "
             f"was trained for; try {advice}")
+
+
+def parallax_warning(keyframes: list[dict], size: tuple[int, int], cfg) -> str | None:
+    """A warning naming the keyframes whose neighbours' translation moves their pixels by less than
+    :data:`PARALLAX_WARNING_PX` at the network's size: their depth is the single image's guess."""
+    width = getattr(cfg, "width", None)
+    if not width:
+        return None
+    factor = size[1] / width  # written pixels per network pixel
+    low = [k for k in keyframes if k.get("stats", {}).get("parallax_px", math.inf) < PARALLAX_WARNING_PX * factor]
+    if not low:
+        return None
+    names = ", ".join(str(k["name"]) for k in low[:5]) + (f" and {len(low) - 5} more" if len(low) > 5 else "")
+    worst = min(k["stats"]["parallax_px"] for k in low) / factor
+    return (f"{len(low)} of {len(keyframes)} keyframe(s) ({names}): the camera hardly moved (translation "
+            f"parallax down to {worst:.2f} px at the network's {width} px width, under {PARALLAX_WARNING_PX:g}): "
+            "their depth comes from each image's appearance, not from triangulation; use frames further apart "
+            "(--every, --stride) where the camera moves")
 
 
 def pick_device(name: str):
@@ -332,10 +354,11 @@ def run(args) -> int:
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
                                   progress=not args.no_progress, precision=precision,
                                   refine_poses=args.refine_poses, poses=known)
-        warning = range_warning(result["keyframes"], checkpoint, cfg)
-        if warning:
-            print(f"warning: {warning}", file=sys.stderr)
-            notes = [*notes, warning]
+        for warning in (range_warning(result["keyframes"], checkpoint, cfg),
+                        parallax_warning(result["keyframes"], folder.size, cfg)):
+            if warning:
+                print(f"warning: {warning}", file=sys.stderr)
+                notes = [*notes, warning]
         summary = {
             "title": f"deepv2cd predict: {Path(args.input).name}",
             "warnings": notes,

@@ -19,6 +19,7 @@ from .camera import (
     rotation_homography,
     scale_intrinsics,
     transform_points,
+    translation_parallax,
 )
 from .direct import PhotometricRefinement, refine_poses_photometric, uncertainty_weights
 from .se3 import (
@@ -40,6 +41,7 @@ __all__ = [
     "backproject", "crop_intrinsics", "flip_intrinsics", "flip_poses", "induced_flow", "intrinsics_matrix",
     "pixel_grid",
     "project", "reproject", "resize_intrinsics", "rotation_homography", "scale_intrinsics", "transform_points",
+    "translation_parallax",
     "relative_pose", "rotation_angle", "se3_adjoint", "se3_compose", "se3_exp", "se3_inverse", "se3_log",
     "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",
     "projection_jacobian", "sample", "warp", "PhotometricRefinement", "refine_poses_photometric",

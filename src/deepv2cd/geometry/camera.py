@@ -148,6 +148,48 @@ def induced_flow(depth: torch.Tensor, T_ij: torch.Tensor, intrinsics: torch.Tens
     return uv - pixel_grid(depth.shape[1], depth.shape[2], uv.dtype, uv.device)
 
 
+@geometry_precision
+def translation_parallax(depth: torch.Tensor, T_ij: torch.Tensor, intrinsics: torch.Tensor,
+                         return_valid: bool = False):
+    """How far the translation of ``T_ij`` alone moves each pixel: ``|pi(R X + t) - pi(R X)|``.
+
+    This is the parallax a multi-view depth rests on. A camera that only turns moves every pixel by
+    a homography, whatever its depth (:func:`rotation_homography`), so only this part of the
+    motion tells depths apart; where it is below a pixel, a cost volume cannot triangulate and the
+    depth comes from the image's appearance alone.
+
+    Args:
+        depth: ``[B, H, W]`` depth of view i; T_ij: ``[B, 4, 4]`` ``g_j inv(g_i)``; intrinsics: ``[B, 4]``.
+        return_valid: also return ``[B, H, W]``: positive depth, in front of camera j with and
+            without the translation.
+
+    Returns:
+        ``[B, H, W]`` pixels (and the mask when asked).
+
+    Example:
+        >>> T = torch.eye(4)[None]; T[0, 0, 3] = 0.5          # half a metre sideways
+        >>> p = translation_parallax(torch.full((1, 2, 2), 10.0), T, torch.tensor([[100.0, 100, 1, 1]]))
+        >>> p[0, 0, 0].item()                                 # fx * tx / Z
+        5.0
+    """
+    points = backproject(depth, intrinsics)
+    check_shape("T_ij", T_ij, [depth.shape[0], 4, 4])
+    turned = transform_points(_rotation_only(T_ij), points)  # R X
+    uv_full, front_full = project(transform_points(T_ij, points), intrinsics, return_valid=True)
+    uv_turned, front_turned = project(turned, intrinsics, return_valid=True)
+    parallax = (uv_full - uv_turned).norm(dim=-1)
+    if return_valid:
+        return parallax, front_full & front_turned & (depth > 0)
+    return parallax
+
+
+def _rotation_only(T: torch.Tensor) -> torch.Tensor:
+    """``T [B, 4, 4]`` with its translation set to zero."""
+    R = T.clone()
+    R[:, :3, 3] = 0
+    return R
+
+
 # --- intrinsics under image transforms ------------------------------------------------------------
 
 

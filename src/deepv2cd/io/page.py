@@ -108,7 +108,8 @@ def _keyframe_block(kf: dict, images: _Images) -> str:
              + (f", mean sigma {s['sigma_mean']:.3f} m" if s.get("sigma_mean") is not None else ", no sigma head")
              + f", mean entropy {s['entropy_mean']:.3f}, point cloud: {s['points']} points"
              + (f" (the {s['keep_percent']:g}% most certain by {s['points_kept_by']})"
-                if s.get("keep_percent", 100) < 100 else ""))
+                if s.get("keep_percent", 100) < 100 else "")
+             + (f", translation parallax {s['parallax_px']:.2f} px" if s.get("parallax_px") is not None else ""))
     motion = table([[m["frame"], m["distance"], m["axial"], m["rotation_deg"]] for m in kf.get("motion", [])],
                    ["neighbour frame", "distance to keyframe [m]", "|z| / distance", "rotation [deg]"])
     window = ", ".join(html.escape(str(n)) for n in kf["window_names"])

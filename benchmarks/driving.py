@@ -74,7 +74,8 @@ def demo_clip(model, folder_path: Path) -> dict:
 
     r = evaluate_clip(model, folder_path, None)
     return {"warp_vs_identity": r["photometric"]["predicted"] / r["photometric"]["identity"],
-            "axial_mean": r["axial_mean"], "axial_min": r["axial_min"], "rotation_max_deg": r["rotation_max_deg"]}
+            "axial_mean": r["axial_mean"], "axial_min": r["axial_min"], "rotation_max_deg": r["rotation_max_deg"],
+            "read_at": r["size"]}
 
 
 def markdown(rows: dict) -> str:
@@ -83,7 +84,8 @@ def markdown(rows: dict) -> str:
              "Real: the KITTI raw drive `real_kitti_traffic`, validation frames 60-77, raw velodyne, Garg crop, "
              "median scaling, (0.001, 80) m; poses against the lidar poses (`deepv2cd lidar-poses`). "
              "Demo: KITTI clips of DeepV2D's demo folder, warp error with the predicted depth and poses / with "
-             "identity poses (< 1 is better), |t_z| / |t| of the neighbours.", "",
+             "identity poses (< 1 is better), |t_z| / |t| of the neighbours; the clips are read as `deepv2cd "
+             "predict` reads them (the size in brackets; rows without one were read at the model's size).", "",
              "| model | SD abs rel | SD AUSE σ / ent. | SD cal. err. | SD rot ° (identity) / t dir ° | real abs rel | "
              "real δ1 | real AUSE σ / ent. / rand. | real cal. err. | real rot ° (identity) | real t dir ° | "
              "demo warp / id. | demo axial |",
@@ -92,6 +94,8 @@ def markdown(rows: dict) -> str:
         sd, real = r["synthdrive_test"], r.get("real_val", {})
         demo = r["demo_clips"]
         warp = " / ".join(_f(d["warp_vs_identity"], 2) for d in demo.values()) or "-"
+        sizes = {"x".join(map(str, d["read_at"])) for d in demo.values() if d.get("read_at")}
+        warp += f" ({', '.join(sorted(sizes))})" if sizes else ""
         axial = " / ".join(_f(d["axial_mean"], 2) for d in demo.values()) or "-"
         lines.append(
             f"| {name} | {_f(sd['abs_rel'])} | {_f(sd.get('ause_sigma'), 4)} / {_f(sd.get('ause_entropy'), 4)} | "

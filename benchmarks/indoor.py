@@ -87,7 +87,7 @@ def demo_clip(model, folder: Path) -> dict:
     photo = r["photometric"]
     return {"warp_vs_identity": photo["predicted"] / photo["identity"],
             "warp_vs_constant_depth": photo["predicted"] / photo["constant_depth"],
-            "rotation_max_deg": r["rotation_max_deg"], "depth_median": r["depth_median"]}
+            "rotation_max_deg": r["rotation_max_deg"], "depth_median": r["depth_median"], "read_at": r["size"]}
 
 
 def evaluate_checkpoint(path: str, clips: int, refine_poses: bool | None = None) -> dict:
@@ -118,7 +118,9 @@ def markdown(rows: dict) -> str:
              "scaling, (0.2, 10) m. Poses: keyframe-to-neighbour pairs (rotation error, the identity poses' "
              "rotation error, translation direction); ATE (sim3-aligned) and RPE (consecutive frames) of each "
              "5-frame trajectory by evo, averaged over clips. Demo: DeepV2D's NYU and ScanNet clips, warp error "
-             "with the predicted depth and poses / with identity poses and / with a constant depth (< 1 is better).",
+             "with the predicted depth and poses / with identity poses and / with a constant depth (< 1 is better), "
+             "the clips read as `deepv2cd predict` reads them (the size in brackets; rows without one were read at "
+             "the model's size).",
              "", "| model | abs rel (constant) | δ1 | AUSE σ / ent. / rand. | cal. err. | rot ° (identity) | t dir ° | "
              "3 frames: rot ° (identity) / t dir ° | ATE m | RPE m / ° | NYU warp÷id. / warp÷const. | "
              "ScanNet warp÷id. / warp÷const. |",
@@ -129,7 +131,9 @@ def markdown(rows: dict) -> str:
         cells = []
         for clip in INDOOR_CLIPS:
             c = demo.get(clip)
-            cells.append("-" if c is None else f"{_f(c['warp_vs_identity'], 2)} / {_f(c['warp_vs_constant_depth'], 2)}")
+            at = f" ({'x'.join(map(str, c['read_at']))})" if c is not None and c.get("read_at") else ""
+            cells.append("-" if c is None else f"{_f(c['warp_vs_identity'], 2)} / {_f(c['warp_vs_constant_depth'], 2)}"
+                         + at)
         lines.append(
             f"| {name} | {_f(d['abs_rel'])} ({_f(p.get('constant_depth_abs_rel'))}) | {_f(d['a1'])} | "
             f"{_f(d.get('ause_sigma'), 4)} / "

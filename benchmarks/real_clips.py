@@ -1,6 +1,8 @@
 """Geometric consistency of a checkpoint on the real demo clips (KITTI, NYU, ScanNet; no ground truth).
 
-For every clip in ``../shared/data/real/`` (keyframe = first file) it prints and writes to JSON:
+For every clip in ``../shared/data/real/`` (keyframe = first file), read as ``deepv2cd predict``
+reads it (with the pose refinement on, at up to ``refinement_scale`` times the network's size, where
+the poses are aligned and the warp is measured), it prints and writes to JSON:
 
 - the photometric error (mean |I_key - I_j warped|, grey levels 0-255, over the pixels valid under
   the predicted warp, averaged over neighbours) with the predicted depth and poses, with identity
@@ -28,10 +30,17 @@ DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real"
 
 
 def evaluate_clip(model, folder_path: Path, iterations: int | None) -> dict:
-    from deepv2cd.data import ImageFolder
-    from deepv2cd.predict import camera_motion, photometric_error
+    """The clip read as ``deepv2cd predict`` reads it: at up to ``refinement_scale`` times the
+    network's size with the pose refinement on (the poses are aligned there), else at the network's."""
+    from types import SimpleNamespace
 
-    folder = ImageFolder(folder_path, size=(model.config.height, model.config.width))
+    from deepv2cd.commands.predict import read_size
+    from deepv2cd.data import ImageFolder
+    from deepv2cd.predict import camera_motion, photometric_error, pose_refinement_used
+
+    size = read_size(SimpleNamespace(input=str(folder_path), crop=False), model.config,
+                     pose_refinement_used(model, None))
+    folder = ImageFolder(folder_path, size=size)
     images = folder.images()
     start = time.perf_counter()
     pred = model.predict(images, folder.intrinsics, iterations=iterations, keyframe=0)

@@ -119,7 +119,7 @@ def with_refinement_scale(model, scale: float | None):
     """``model`` aligning its poses at up to ``scale`` times the network's size (None: as it is)."""
     if scale is None:
         return model
-    if not scale >= 1.0 or scale == float("inf"):
+    if not (math.isfinite(scale) and scale >= 1.0):
         raise ValueError(f"--refinement-scale: expected a finite number >= 1, got {scale}")
     if not hasattr(model, "with_settings"):
         raise ValueError(f"--refinement-scale: {type(model).__name__} has no photometric pose refinement")

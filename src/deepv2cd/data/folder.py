@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from ..geometry import crop_intrinsics, resize_intrinsics
-from ..geometry.distortion import UndistortionGrid, has_distortion, inner_intrinsics, resample, undistortion_grid
+from ..geometry.distortion import UndistortionGrid, has_distortion, pinhole_lens, resample
 from .clip import Clip
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
@@ -313,8 +313,7 @@ class ImageFolder:
         self.distortion = dist if has_distortion(dist) else None
         if self.distortion is None:
             return K, None
-        pinhole = inner_intrinsics((height, width), K, dist)  # every pixel seen: no empty border
-        return pinhole, undistortion_grid((height, width), K, dist, pinhole)
+        return pinhole_lens((height, width), K, dist)
 
     def _find_distortion(self, distortion) -> list[float] | None:
         if distortion is not None:

@@ -39,7 +39,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..geometry.camera import resize_intrinsics
-from ..geometry.distortion import has_distortion, inner_intrinsics, resample, undistortion_grid
+from ..geometry.distortion import has_distortion, pinhole_lens, resample
 from ..io.poses import read_poses_tum
 from .clip import Clip
 from .raster import read_png_uint16, read_rgb, resize_antialiased, resize_nearest
@@ -333,9 +333,7 @@ class TUMRGBD(Dataset):
         the least zoom that leaves no pixel empty, and the undistortion grid into it."""
         key = (seq.folder, native)
         if key not in self._lenses:
-            K = self._native_intrinsics(seq, native)
-            pinhole = inner_intrinsics(native, K, seq.distortion)
-            self._lenses[key] = (pinhole, undistortion_grid(native, K, seq.distortion, pinhole))
+            self._lenses[key] = pinhole_lens(native, self._native_intrinsics(seq, native), seq.distortion)
         return self._lenses[key]
 
     def _pinhole_intrinsics(self, seq: TUMSequence, native: tuple[int, int]) -> torch.Tensor:

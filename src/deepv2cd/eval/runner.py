@@ -364,7 +364,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     if known_poses and "poses" not in takes:
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
-    takes_alignment = "alignment_images" in takes and pose_refinement_used(model, refine_poses)
+    refining = not known_poses and pose_refinement_used(model, refine_poses)
+    takes_alignment = "alignment_images" in takes and refining
     if takes_precision:
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
         options["precision"] = precision = resolve_precision(precision, device_type)
@@ -405,8 +406,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "frames": frames,
         "size": list(size) if size else None,
         "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames
-        "refinement_scale": (getattr(model.config, "refinement_scale", None)
-                             if not known_poses and pose_refinement_used(model, refine_poses) else None),
+        "refinement_scale": getattr(model.config, "refinement_scale", None) if refining else None,
         "undistorted": None if undistorted <= {None} else (undistorted - {None}) == {True},
         "limit": limit,
         "clips": n,

@@ -154,6 +154,14 @@ def undistortion_grid(size: tuple[int, int], intrinsics, dist, new_intrinsics=No
     return UndistortionGrid(grid.to(torch.float32)[None], valid)
 
 
+def pinhole_lens(size: tuple[int, int], intrinsics, dist) -> tuple[torch.Tensor, UndistortionGrid]:
+    """The camera a distorting lens's frames are undistorted into, and the grid that does it: the
+    pinhole of the same principal point and the widest view whose every pixel is seen
+    (:func:`inner_intrinsics`), so no frame gets an empty border."""
+    pinhole = inner_intrinsics(size, intrinsics, dist)
+    return pinhole, undistortion_grid(size, intrinsics, dist, pinhole)
+
+
 def resample(image: torch.Tensor, grid: UndistortionGrid, mode: str = "bilinear") -> torch.Tensor:
     """``[C, H, W]`` or ``[B, C, H, W]`` resampled by ``grid`` (float32; 0 where the source lies outside)."""
     if mode not in ("bilinear", "nearest"):

@@ -7,7 +7,7 @@ import torch
 
 from deepv2cd.data import SynthDrive
 from deepv2cd.geometry import relative_pose, rotate_view, rotation_angle, warp
-from deepv2cd.train.augment import augment_clip, flip_clip, motion_augment
+from deepv2cd.train.augment import augment_clip, flip_clip, frame_augment, motion_augment
 from deepv2cd.train.config import AugmentConfig, load_config_dict
 
 
@@ -120,9 +120,48 @@ def test_flip_keeps_the_true_warp_exact(clip):
 
 
 @pytest.mark.parametrize("key, value", [("augment.rotation_p", 1.5), ("augment.still_p", -0.1),
-                                        ("augment.rotation_deg", 90)])
-def test_bad_motion_augmentation_settings_are_named(key, value):
+                                        ("augment.rotation_deg", 90), ("augment.frame_gain", 0.7),
+                                        ("augment.blur_p", 2.0), ("augment.blur_px", 2), ("augment.blur_px", 4.5)])
+def test_bad_augmentation_settings_are_named(key, value):
     section, name = key.split(".")
     data = {"stages": [{"name": "s", "steps": 1}], section: {name: value}}
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
         load_config_dict(data)
+
+
+def test_frame_gain_scales_each_frame_by_its_own_factor(clip):
+    cfg = AugmentConfig(frame_gain=0.1)
+    images = clip.images.clamp(1.0, 200.0)  # away from 0 and 255, so that no level is clipped
+    out = frame_augment(images, cfg, torch.Generator().manual_seed(3))
+    ratio = out / images
+    factors = ratio.flatten(1).mean(1)
+    assert torch.allclose(ratio, factors.view(-1, 1, 1, 1).expand_as(ratio), atol=1e-5)  # one factor a frame
+    assert ((factors - 1).abs() <= 0.1 + 1e-6).all() and factors.unique().numel() == clip.num_frames
+
+
+def test_frame_blur_is_a_centred_streak_that_keeps_the_light():
+    """A point of light becomes a line through it: the same total, the same centroid, 3 to blur_px long."""
+    image = torch.zeros(4, 3, 41, 41)
+    image[:, :, 20, 20] = 255.0
+    cfg = AugmentConfig(blur_p=1.0, blur_px=9)
+    out = frame_augment(image, cfg, torch.Generator().manual_seed(1))
+    v, u = torch.meshgrid(torch.arange(41.0), torch.arange(41.0), indexing="ij")
+    for frame in out[:, 0]:
+        assert frame.sum().item() == pytest.approx(255.0, rel=1e-4)
+        assert (frame * u).sum().item() / frame.sum().item() == pytest.approx(20.0, abs=1e-3)
+        assert (frame * v).sum().item() / frame.sum().item() == pytest.approx(20.0, abs=1e-3)
+        lit = frame > 1e-3
+        reach = torch.sqrt((u[lit] - 20) ** 2 + (v[lit] - 20) ** 2).max().item()
+        assert 1.0 <= reach <= 9 / 2 * math.sqrt(2)
+    assert not torch.equal(out[0], out[1]) or not torch.equal(out[1], out[2])  # angles and lengths differ
+
+
+def test_frame_augmentation_is_off_by_default_and_deterministic(clip):
+    gen = torch.Generator().manual_seed(0)
+    plain = augment_clip(clip, AugmentConfig(color=False, flip=False), gen)
+    assert torch.equal(plain.images, clip.images)
+    cfg = AugmentConfig(color=False, flip=False, frame_gain=0.1, blur_p=0.5)
+    a = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
+    b = augment_clip(clip, cfg, torch.Generator().manual_seed(7))
+    assert torch.equal(a.images, b.images) and not torch.equal(a.images, clip.images)
+    assert torch.equal(a.poses, clip.poses) and torch.equal(a.depth, clip.depth)

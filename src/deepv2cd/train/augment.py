@@ -1,4 +1,4 @@
-"""Training augmentation: colour (gamma, brightness, per-channel gain), horizontal flips and motion.
+"""Training augmentation: colour (gamma, brightness, per-channel gain), flips, motion, exposure and blur.
 
 Every random draw comes from an explicit ``torch.Generator`` so that a resumed run repeats the
 augmentation of an uninterrupted one. A flip mirrors images and depth maps, maps the intrinsics
@@ -14,6 +14,7 @@ import math
 from dataclasses import replace
 
 import torch
+from kornia.filters import motion_blur
 
 from ..data.clip import Clip
 from ..geometry import flip_intrinsics, flip_poses, rotate_view, so3_exp
@@ -93,11 +94,40 @@ def motion_augment(clip: Clip, cfg: AugmentConfig, gen: torch.Generator) -> Clip
     return replace(clip, images=images, poses=poses)
 
 
+def frame_augment(images: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> torch.Tensor:
+    """Per-frame motion blur and exposure: what a hand-held camera changes from one frame to the next.
+
+    Each frame, with probability ``cfg.blur_p``, is blurred along a line at a random angle, of an
+    odd length drawn from 3 to ``cfg.blur_px`` pixels (a centred streak: no pixel moves on
+    average), then its levels are scaled by ``1 + u``, ``u`` uniform in ``+-cfg.frame_gain`` (an
+    auto exposure that follows the view; a multiplicative change survives the camera's gamma).
+    The networks must match frames whose brightness differs: trained without it, the indoor motion
+    network's rotation error grows from 1.83 to 4.26 degrees under a +-15 % change, worse than
+    identity poses (``benchmarks/frame_changes.py``).
+
+    Args:
+        images: ``[N, 3, H, W]`` in [0, 255].
+
+    Returns:
+        ``[N, 3, H, W]`` in [0, 255].
+    """
+    n = images.shape[0]
+    blur = torch.rand(n, generator=gen) < cfg.blur_p
+    lengths = 3 + 2 * torch.randint(0, max((cfg.blur_px - 1) // 2, 1), (n,), generator=gen)
+    angles = 180.0 * torch.rand(n, generator=gen)
+    gains = 1.0 + cfg.frame_gain * (2 * torch.rand(n, generator=gen) - 1)
+    frames = [motion_blur(f[None], int(k), float(a), 0.0)[0] if b else f
+              for f, b, k, a in zip(images, blur, lengths, angles)]
+    return (torch.stack(frames) * gains.to(images.dtype).view(n, 1, 1, 1)).clamp(0.0, 255.0)
+
+
 def augment_clip(clip: Clip, cfg: AugmentConfig, gen: torch.Generator) -> Clip:
-    """Apply the configured augmentation to one (unbatched) clip: flip, motion, then colour."""
+    """Apply the configured augmentation to one (unbatched) clip: flip, motion, colour, then per frame."""
     if cfg.flip and torch.rand((), generator=gen) < 0.5:
         clip = flip_clip(clip)
     clip = motion_augment(clip, cfg, gen)
     if cfg.color:
         clip = replace(clip, images=color_augment(clip.images, cfg, gen))
+    if cfg.blur_p > 0 or cfg.frame_gain > 0:  # off: no draw taken, so older runs resume unchanged
+        clip = replace(clip, images=frame_augment(clip.images, cfg, gen))
     return clip

@@ -191,6 +191,9 @@ class AugmentConfig:
     random rotation of up to ``rotation_deg`` degrees about each axis. The geometry is exact for
     any scene (a pure rotation is a homography of the image, ``geometry.rotate_view``); a turned
     view has empty (zero) corners. Supervised stages only: see ``TrainConfig.validate``.
+
+    Per frame, as a hand-held camera's auto exposure and shake: levels scaled by ``1 +- frame_gain``,
+    and with probability ``blur_p`` a centred motion blur of 3 to ``blur_px`` pixels (``frame_augment``).
     """
 
     color: bool = True
@@ -202,6 +205,9 @@ class AugmentConfig:
     rotation_deg: float = 0.0
     rotation_p: float = 0.5
     still_p: float = 0.0
+    frame_gain: float = 0.0
+    blur_p: float = 0.0
+    blur_px: int = 5
 
     @property
     def moves_frames(self) -> bool:
@@ -279,11 +285,16 @@ class TrainConfig:
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.checkpoint_every < 1 or self.log_every < 1:
             raise ValueError("checkpoint_every and log_every must be >= 1")
-        for name in ("p", "rotation_p", "still_p"):
+        for name in ("p", "rotation_p", "still_p", "blur_p"):
             if not 0.0 <= getattr(self.augment, name) <= 1.0:
                 raise ValueError(f"augment.{name}: expected a probability in [0, 1], got {getattr(self.augment, name)}")
         if not 0.0 <= self.augment.rotation_deg <= 45.0:
             raise ValueError(f"augment.rotation_deg: expected degrees in [0, 45], got {self.augment.rotation_deg}")
+        if not 0.0 <= self.augment.frame_gain <= 0.5:
+            raise ValueError(f"augment.frame_gain: expected a fraction in [0, 0.5], got {self.augment.frame_gain}")
+        blur_px = self.augment.blur_px
+        if isinstance(blur_px, bool) or not isinstance(blur_px, int) or blur_px < 3:
+            raise ValueError(f"augment.blur_px: expected a whole number of pixels >= 3, got {blur_px!r}")
         for i, stage in enumerate(self.stages):
             if self.augment.moves_frames and stage.mode == "semi":
                 # a still or purely turned neighbour warps onto the keyframe whatever the depth:

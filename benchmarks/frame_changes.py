@@ -19,6 +19,12 @@ change, the rotation error and translation direction error of the keyframe-to-ne
 
     python benchmarks/frame_changes.py --checkpoint weights/deepv2cd-indoor [more checkpoints] \\
         [--data synthroom] [--frames 3] [--clips 32] [--scale 2] [--seed 0] [--out PATH]
+
+With ``--real nyu_0 scannet_0`` it runs on those clips of ``../shared/data/real`` instead (their
+first ``--frames`` frames, read as ``predict`` reads them; no ground truth): the gains change the
+frames the model sees, and the warp error is measured on the frames as recorded, over identity
+poses' and over a constant depth's (``deepv2cd.predict.photometric_error``), clean and for
+``--trials`` draws of each gain.
 """
 
 from __future__ import annotations
@@ -70,9 +76,43 @@ def run(model, dataset, data: str, blur_px: int, gain: float, seed: int) -> dict
             "abs_rel": float(torch.tensor(abs_rel).mean())}
 
 
+def load(name: str):
+    """A checkpoint path or shipped model's name, in eval mode; a clear exit when it cannot be read."""
+    from deepv2cd.commands.predict import resolve_checkpoint
+    from deepv2cd.models import DeepV2cD
+
+    try:
+        return DeepV2cD.from_pretrained(resolve_checkpoint(name)).eval()
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(str(exc)) from None
+
+
+def run_real(model, folder_path: Path, frames: int, gain: float, trials: int, seed: int) -> dict:
+    """Warp ratios of a real clip's frames as recorded, with depth and poses predicted from changed frames."""
+    from types import SimpleNamespace
+
+    from deepv2cd.commands.predict import read_size
+    from deepv2cd.data import ImageFolder
+    from deepv2cd.predict import photometric_error, pose_refinement_used
+
+    size = read_size(SimpleNamespace(input=str(folder_path), crop=False), model.config,
+                     pose_refinement_used(model, None))
+    folder = ImageFolder(folder_path, size=size)
+    images = folder.images()[:frames]
+    gen = torch.Generator().manual_seed(seed)
+    ratios = []
+    for _ in range(trials if gain > 0 else 1):
+        pred = model.predict(changed(images, 0, gain, gen), folder.intrinsics, keyframe=0)
+        photo = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
+        ratios.append((photo["predicted"] / photo["identity"], photo["predicted"] / photo["constant_depth"]))
+    r = torch.tensor(ratios)
+    return {"size": list(folder.size), "frames": len(images), "warp_vs_identity": r[:, 0].tolist(),
+            "warp_vs_constant_depth": r[:, 1].tolist()}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", nargs="+", required=True, help="checkpoint paths or shipped models' names")
+    p.add_argument("--checkpoint", nargs="+", required=True, help="checkpoint paths, e.g. weights/deepv2cd-indoor")
     p.add_argument("--data", choices=("synthroom", "synthdrive"), default="synthroom")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--frames", type=int, default=3)
@@ -81,21 +121,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--changes", nargs="+", default=list(CHANGES), choices=list(CHANGES), metavar="CHANGE")
     p.add_argument("--out", type=Path, default=None, help="JSON file for the numbers (default: none)")
+    p.add_argument("--real", nargs="+", default=None, metavar="CLIP",
+                   help="clips of ../shared/data/real to run on instead (gains only), e.g. nyu_0 scannet_0")
+    p.add_argument("--trials", type=int, default=3, help="with --real: draws of each gain")
     args = p.parse_args(argv)
     if args.scale < 1 or args.frames < 2 or args.clips < 1:
         raise SystemExit(f"--scale, --frames, --clips: expected >= 1, >= 2, >= 1, got "
                          f"{args.scale}, {args.frames}, {args.clips}")
-    from deepv2cd.commands.predict import resolve_checkpoint
     from deepv2cd.data.registry import DataRequest, build_dataset
-    from deepv2cd.models import DeepV2cD
 
     results: dict = {}
+    if args.real is not None:
+        return main_real(args)
     with torch.inference_mode():
         for name in args.checkpoint:
-            try:
-                model = DeepV2cD.from_pretrained(resolve_checkpoint(name)).eval()
-            except (FileNotFoundError, ValueError) as exc:
-                raise SystemExit(str(exc)) from None
+            model = load(name)
             cfg = model.config
             size = (cfg.height * args.scale, cfg.width * args.scale)
             data = build_dataset(DataRequest(name=args.data, split=args.split, frames=args.frames, size=size,
@@ -115,6 +155,35 @@ def main(argv: list[str] | None = None) -> int:
 
         record = {"data": args.data, "split": args.split, "frames": args.frames, "clips": args.clips,
                   "scale": args.scale, "seed": args.seed, "models": results}
+        atomic_write_text(args.out, json.dumps(record, indent=1) + "\n")
+    return 0
+
+
+def main_real(args) -> int:
+    """``--real``: the gains on real clips, the warp measured on the frames as recorded."""
+    root = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+    missing = [c for c in args.real if not (root / c).is_dir()]
+    if missing:
+        raise SystemExit(f"--real: no clip {', '.join(missing)} in {root}")
+    gains = sorted({CHANGES[c][1] for c in args.changes if CHANGES[c][0] == 0})
+    results: dict = {}
+    with torch.inference_mode():
+        for name in args.checkpoint:
+            model = load(name)
+            rows = results[name] = {}
+            for clip in args.real:
+                for gain in gains:
+                    r = rows[f"{clip}, gain {gain:g}"] = run_real(model, root / clip, args.frames, gain, args.trials,
+                                                                  args.seed)
+                    print(f"{name} {clip} ({r['frames']} frames at {r['size'][0]}x{r['size'][1]}) gain +-{gain:g}: "
+                          "warp / identity's " + ", ".join(f"{v:.3f}" for v in r["warp_vs_identity"])
+                          + "; / a constant depth's " + ", ".join(f"{v:.3f}" for v in r["warp_vs_constant_depth"]),
+                          flush=True)
+    if args.out is not None:
+        from deepv2cd.utils.atomic import atomic_write_text
+
+        record = {"real": args.real, "frames": args.frames, "trials": args.trials, "seed": args.seed,
+                  "models": results}
         atomic_write_text(args.out, json.dumps(record, indent=1) + "\n")
     return 0
 

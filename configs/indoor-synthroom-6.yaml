@@ -1,5 +1,6 @@
-# The indoor model, part 6, from part 4 (--set init=PATH: the part-4 model; configs/
-# indoor-synthroom-5.yaml and -sigma.yaml were tried after part 4 and not shipped). A hand-held
+# Tried and not shipped (docs/training.md: on the real NYU and ScanNet clips the exposure changes
+# it trains for move neither model, and it costs accuracy on clean frames): the indoor model,
+# part 6, from part 4 (--set init=PATH: the part-4 model, weights/deepv2cd-indoor). A hand-held
 # camera's auto exposure changes the frames' brightness from one to the next, and its shake blurs
 # them; SynthRoom locks the exposure for a clip and renders sharp frames. Trained that way, the
 # part-4 model's rotation error on SynthRoom's 3-frame test clips grows from 0.89 to 1.04 degrees

@@ -77,7 +77,7 @@ def run(model, dataset, data: str, blur_px: int, gain: float, seed: int) -> dict
 
 
 def load(name: str):
-    """A checkpoint path or shipped model's name, in eval mode; a clear exit when it cannot be read."""
+    """A checkpoint (a path, with or without its suffix) in eval mode; a clear exit when it cannot be read."""
     from deepv2cd.commands.predict import resolve_checkpoint
     from deepv2cd.models import DeepV2cD
 
@@ -89,15 +89,11 @@ def load(name: str):
 
 def run_real(model, folder_path: Path, frames: int, gain: float, trials: int, seed: int) -> dict:
     """Warp ratios of a real clip's frames as recorded, with depth and poses predicted from changed frames."""
-    from types import SimpleNamespace
+    from real_clips import read_as_predict  # beside this script
 
-    from deepv2cd.commands.predict import read_size
-    from deepv2cd.data import ImageFolder
-    from deepv2cd.predict import photometric_error, pose_refinement_used
+    from deepv2cd.predict import photometric_error
 
-    size = read_size(SimpleNamespace(input=str(folder_path), crop=False), model.config,
-                     pose_refinement_used(model, None))
-    folder = ImageFolder(folder_path, size=size)
+    folder = read_as_predict(model, folder_path)
     images = folder.images()[:frames]
     gen = torch.Generator().manual_seed(seed)
     ratios = []

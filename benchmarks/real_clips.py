@@ -29,18 +29,26 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real"
 
 
-def evaluate_clip(model, folder_path: Path, iterations: int | None) -> dict:
-    """The clip read as ``deepv2cd predict`` reads it: at up to ``refinement_scale`` times the
-    network's size with the pose refinement on (the poses are aligned there), else at the network's."""
+def read_as_predict(model, folder_path: Path):
+    """The clip's ``ImageFolder`` read as ``deepv2cd predict`` reads it: at up to ``refinement_scale``
+    times the network's size with the pose refinement on (the poses are aligned there), else at the
+    network's."""
     from types import SimpleNamespace
 
     from deepv2cd.commands.predict import read_size
     from deepv2cd.data import ImageFolder
-    from deepv2cd.predict import camera_motion, photometric_error, pose_refinement_used
+    from deepv2cd.predict import pose_refinement_used
 
     size = read_size(SimpleNamespace(input=str(folder_path), crop=False), model.config,
                      pose_refinement_used(model, None))
-    folder = ImageFolder(folder_path, size=size)
+    return ImageFolder(folder_path, size=size)
+
+
+def evaluate_clip(model, folder_path: Path, iterations: int | None) -> dict:
+    """The clip read as ``deepv2cd predict`` reads it (:func:`read_as_predict`), predicted and measured."""
+    from deepv2cd.predict import camera_motion, photometric_error
+
+    folder = read_as_predict(model, folder_path)
     images = folder.images()
     start = time.perf_counter()
     pred = model.predict(images, folder.intrinsics, iterations=iterations, keyframe=0)

@@ -113,7 +113,7 @@ def frame_augment(images: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator
     """
     n = images.shape[0]
     blur = torch.rand(n, generator=gen) < cfg.blur_p
-    lengths = 3 + 2 * torch.randint(0, max((cfg.blur_px - 1) // 2, 1), (n,), generator=gen)
+    lengths = 3 + 2 * torch.randint(0, (cfg.blur_px - 1) // 2, (n,), generator=gen)
     angles = 180.0 * torch.rand(n, generator=gen)
     gains = 1.0 + cfg.frame_gain * (2 * torch.rand(n, generator=gen) - 1)
     frames = [motion_blur(f[None], int(k), float(a), 0.0)[0] if b else f

@@ -219,8 +219,9 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
     slow = cfg.height * cfg.width > 100_000
     runs = max(2, repeats // 2) if slow else repeats
     for precision in precisions:
-        m = measure(lambda precision=precision: (model.predict(images, K, iterations=5, precision=precision),
-                                                 sync()), runs)
+        # the networks' time: random frames give SIFT nothing to match (five-point poses: docs/predict.md)
+        m = measure(lambda precision=precision: (model.predict(images, K, iterations=5, precision=precision,
+                                                               pose_source="network"), sync()), runs)
         m["effective_gflops"] = round(FIXED_GFLOP[name] / m["median_s"], 1)
         m["fraction_of_conv3d_rate"] = round(m["effective_gflops"] / rates[reference]["gflops"], 3)
         result[f"predict_5_iterations_{precision}"] = m
@@ -254,8 +255,8 @@ def bench_preset(name: str, repeats: int, device: torch.device, train_steps: boo
         # the default precision against Manydepth's faster one, side by side
         best = min(precisions, key=lambda p: md[p]["median_s"])
         paired = md["deepv2cd_auto_over_best_paired"] = paired_ratio(
-            lambda: (model.predict(images, K, iterations=5, precision="auto"), sync()), manydepth_runs[best],
-            2 * repeats)
+            lambda: (model.predict(images, K, iterations=5, precision="auto", pose_source="network"), sync()),
+            manydepth_runs[best], 2 * repeats)
         paired["manydepth_precision"] = best
         print(f"  DeepV2cD predict (auto) / Manydepth-style ({best}), side by side: {paired['median_ratio']:.2f} "
               f"({paired['min_ratio']:.2f}-{paired['max_ratio']:.2f})", flush=True)

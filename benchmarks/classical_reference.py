@@ -111,8 +111,9 @@ def on_clip(model, folder_path: Path, refinement_scale: float) -> dict:
     folder = ImageFolder(folder_path, size=size)
     images = folder.images()
     with torch.inference_mode():
-        predicted = model.predict(images, folder.intrinsics, keyframe=0).poses[0]
-        network = model.predict(images, folder.intrinsics, keyframe=0, refine_poses=False).poses[0]
+        predicted = model.predict(images, folder.intrinsics, keyframe=0, pose_source="network").poses[0]
+        network = model.predict(images, folder.intrinsics, keyframe=0, refine_poses=False,
+                                    pose_source="network").poses[0]
     rows = reference_agreement(full.images(), full.intrinsics, {"predict": predicted, "network": network})
     return {"read_at": list(size), **summarise(rows, ("predict", "network")), "per_pair": rows}
 

@@ -65,10 +65,11 @@ def run(model, dataset, data: str, blur_px: int, gain: float, seed: int) -> dict
     for i in range(len(dataset)):
         clip = dataset[i]
         images = changed(clip.images, blur_px, gain, gen)
-        pred = model.predict(images, clip.intrinsics, precision="fp32")
+        pred = model.predict(images, clip.intrinsics, precision="fp32", pose_source="network")
         refined.append(pose_errors(pred.poses[0], clip.poses))
         abs_rel.append(depth_metrics(pred.depth[0], clip.depth, min_depth=lo, max_depth=hi)["abs_rel"])
-        plain = model.predict(images, clip.intrinsics, precision="fp32", refine_poses=False)
+        plain = model.predict(images, clip.intrinsics, precision="fp32", refine_poses=False,
+                              pose_source="network")
         network.append(pose_errors(plain.poses[0], clip.poses))
     a, b = summarize_pose_errors(refined), summarize_pose_errors(network)
     return {"rot_deg": a["rot_deg"], "trans_dir_deg": a["trans_dir_deg"], "network_rot_deg": b["rot_deg"],
@@ -93,12 +94,13 @@ def run_real(model, folder_path: Path, frames: int, gain: float, trials: int, se
 
     from deepv2cd.predict import photometric_error
 
-    folder = read_as_predict(model, folder_path)
+    folder = read_as_predict(model, folder_path)[0]  # the networks' poses (pose_source="network")
     images = folder.images()[:frames]
     gen = torch.Generator().manual_seed(seed)
     ratios = []
     for _ in range(trials if gain > 0 else 1):
-        pred = model.predict(changed(images, 0, gain, gen), folder.intrinsics, keyframe=0)
+        pred = model.predict(changed(images, 0, gain, gen), folder.intrinsics, keyframe=0,
+                             pose_source="network")
         photo = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
         ratios.append((photo["predicted"] / photo["identity"], photo["predicted"] / photo["constant_depth"]))
     r = torch.tensor(ratios)

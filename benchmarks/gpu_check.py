@@ -56,7 +56,7 @@ def preset_timings(name: str, repeats: int) -> dict:
     images, K = clip(1)
     for precision in ("fp32", "bf16"):
         out[f"predict_5_iterations_{precision}"] = timed(
-            lambda p=precision: model.predict(images, K, iterations=5, precision=p), repeats)
+            lambda p=precision: model.predict(images, K, iterations=5, precision=p, pose_source="network"), repeats)
         print(f"[{name}] predict {precision}: {out[f'predict_5_iterations_{precision}']}", flush=True)
     model.train()
     opt = torch.optim.RMSprop(model.parameters(), lr=1e-4)

@@ -56,7 +56,7 @@ def diagnose(model, folder_path: Path) -> dict:
     if images.shape[-1] == 3:  # [n, H, W, 3] -> [n, 3, H, W]
         images = images.permute(0, 3, 1, 2)
     K = torch.as_tensor(folder.intrinsics).float()
-    pred = model.predict(folder.images(), folder.intrinsics, keyframe=0)
+    pred = model.predict(folder.images(), folder.intrinsics, keyframe=0, pose_source="network")
     depth = pred.depth[0].float()
 
     def error(poses_m):

@@ -85,7 +85,7 @@ def run(model, dataset, spread: float, seed: int) -> dict:
         clip = dataset[i]
         images = exposed(clip.images, spread, gen)[None]
         K = clip.intrinsics[None]
-        pred = model.predict(images, K, refine_poses=False, precision="fp32")
+        pred = model.predict(images, K, refine_poses=False, precision="fp32", pose_source="network")
         sources = {"entropy": pred.entropy, "sigma": None if pred.sigma is None else pred.sigma / pred.depth}
         for name, (settings, source) in table.items():
             if settings is None:
@@ -96,7 +96,7 @@ def run(model, dataset, spread: float, seed: int) -> dict:
                 poses = refine_poses_photometric(images, pred.depth, pred.poses, K, settings, weights)[0]
             errors[name].append(pose_errors(poses, clip.poses[None]))
         if at_net_size is not None:
-            poses = at_net_size.predict(images, K, precision="fp32").poses
+            poses = at_net_size.predict(images, K, precision="fp32", pose_source="network").poses
             errors["+ Tukey, at the network's size"].append(pose_errors(poses, clip.poses[None]))
     out = {}
     for name, errs in errors.items():

@@ -2,7 +2,8 @@
 
 For every clip in ``../shared/data/real/`` (keyframe = first file), read as ``deepv2cd predict``
 reads it (with the pose refinement on, at up to ``refinement_scale`` times the network's size, where
-the poses are aligned and the warp is measured), it prints and writes to JSON:
+the poses are aligned and the warp is measured; the five-point poses match the frames read again
+as large as ``predict`` reads them for it, up to 1280 pixels wide), it prints and writes to JSON:
 
 - the photometric error (mean |I_key - I_j warped|, grey levels 0-255, over the pixels valid under
   the predicted warp, averaged over neighbours) with the predicted depth and poses, with identity
@@ -32,26 +33,28 @@ DEFAULT_DATA = ROOT.parent / "shared" / "data" / "real"
 def read_as_predict(model, folder_path: Path):
     """The clip's ``ImageFolder`` read as ``deepv2cd predict`` reads it: at up to ``refinement_scale``
     times the network's size with the pose refinement on (the poses are aligned there), else at the
-    network's."""
+    network's; and the same frames read for the five-point matching (None where that is the same size)."""
     from types import SimpleNamespace
 
     from deepv2cd.commands.predict import read_size
     from deepv2cd.data import ImageFolder
     from deepv2cd.predict import pose_refinement_used
 
-    size = read_size(SimpleNamespace(input=str(folder_path), crop=False), model.config,
-                     pose_refinement_used(model, None))
-    return ImageFolder(folder_path, size=size)
+    args = SimpleNamespace(input=str(folder_path), crop=False)
+    size = read_size(args, model.config, pose_refinement_used(model, None))
+    match = read_size(args, model.config, pose_refinement_used(model, None), five_point=True)
+    return ImageFolder(folder_path, size=size), None if match == size else ImageFolder(folder_path, size=match)
 
 
 def evaluate_clip(model, folder_path: Path, iterations: int | None) -> dict:
     """The clip read as ``deepv2cd predict`` reads it (:func:`read_as_predict`), predicted and measured."""
     from deepv2cd.predict import camera_motion, photometric_error
 
-    folder = read_as_predict(model, folder_path)
+    folder, match = read_as_predict(model, folder_path)
     images = folder.images()
     start = time.perf_counter()
-    pred = model.predict(images, folder.intrinsics, iterations=iterations, keyframe=0)
+    pred = model.predict(images, folder.intrinsics, iterations=iterations, keyframe=0,
+                         alignment_images=None if match is None else match.images())
     seconds = time.perf_counter() - start
     photo = photometric_error(images, pred.depth[0], pred.poses[0], folder.intrinsics, keyframe=0)
     motion = camera_motion(pred.poses[0], keyframe=0)

@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
             K = resize_intrinsics(clip.intrinsics[None], big, net)
             gt = F.interpolate(clip.depth[None, None], size=net, mode="nearest")[0, 0]
             for name, resize in filters.items():
-                pred = model.predict(resize(clip.images, net)[None], K, precision="fp32")
+                pred = model.predict(resize(clip.images, net)[None], K, precision="fp32", pose_source="network")
                 scores[name][0].append(depth_metrics(pred.depth[0], gt, min_depth=0.2, max_depth=10.0)["abs_rel"])
                 scores[name][1].append(pose_errors(pred.poses, clip.poses[None]))
     print(f"{args.checkpoint}: SynthRoom {args.split}, {len(data)} clips of {args.frames} frames rendered at "

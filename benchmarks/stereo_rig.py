@@ -8,7 +8,7 @@ every frame into one pinhole camera (the two cameras' mean intrinsics), and runs
 on every pair, both ways (left as keyframe, then right). It reports the rotation error of the
 predicted relative pose against the calibrated one (with the rig's own rotation: the identity
 poses' error) and the translation direction error, with and without the photometric pose
-refinement.
+refinement, from the motion network's poses and from the five-point ones (``pose_source``).
 
 The frames are OpenCV's stereo calibration samples (``left01.jpg`` .. ``right14.jpg``, a 9 x 6
 chessboard held in front of a room, 640 x 480, grey). They are not in this repository; Debian and
@@ -83,7 +83,13 @@ def calibrate_rig(folder: Path) -> dict:
             "rotation_deg": float(np.degrees(np.linalg.norm(cv2.Rodrigues(R)[0]))), "size": size}
 
 
+VARIANTS = (("motion_network", "network", False), ("refined", "network", True),
+            ("five_point", "five-point", False), ("five_point_refined", "five-point", True))
+
+
 def evaluate_checkpoint(path: str, rig: dict) -> dict:
+    """Rotation and translation direction errors of ``path`` on every pair both ways, for each of
+    :data:`VARIANTS`: the motion network's poses or the five-point ones, with the refinement or without."""
     from _compare import load_model  # beside this script
 
     from deepv2cd.eval.classical import direction_deg, rotation_deg
@@ -91,22 +97,24 @@ def evaluate_checkpoint(path: str, rig: dict) -> dict:
     K = rig["K"]
     intrinsics = torch.tensor([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dtype=torch.float32)
     row = {"checkpoint": path}
-    for refine in (False, True):
+    for name, source, refine in VARIANTS:
         model = load_model(path, refine)
-        rot, direction = [], []
+        rot, direction, used = [], [], []
         for _, left, right in rig["frames"]:
             for key, other, truth in ((left, right, rig["right_from_left"]),
                                       (right, left, np.linalg.inv(rig["right_from_left"]))):
                 images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, *key.shape)
                 with torch.inference_mode():
-                    g = model.predict(images, intrinsics, keyframe=0).poses[0].double().numpy()
+                    pred = model.predict(images, intrinsics, keyframe=0, pose_source=source)
+                g = pred.poses[0].double().numpy()
                 rel = g[1] @ np.linalg.inv(g[0])  # keyframe camera -> the other camera
                 rot.append(rotation_deg(truth, rel))
                 direction.append(direction_deg(rel, truth))
-        row["refined" if refine else "motion_network"] = {
-            "rot_deg": float(np.mean(rot)), "rot_deg_median": float(np.median(rot)),
-            "trans_dir_deg": float(np.mean(direction)), "trans_dir_deg_median": float(np.median(direction)),
-            "pairs": len(rot)}
+                used += [r["used"] for r in (pred.five_point or [[]])[0]]
+        row[name] = {"rot_deg": float(np.mean(rot)), "rot_deg_median": float(np.median(rot)),
+                     "trans_dir_deg": float(np.mean(direction)),
+                     "trans_dir_deg_median": float(np.median(direction)), "pairs": len(rot),
+                     "five_point_share": float(np.mean(used)) if used else None}
     return row
 
 
@@ -126,23 +134,27 @@ def main(argv: list[str] | None = None) -> int:
               "models": {}}
     print(f"rig: {len(rig['frames'])} pairs, reprojection {rig['rms_px']:.2f} px, the cameras turned by "
           f"{rig['rotation_deg']:.2f} deg")
-    lines = ["| model | motion network: rot ° (median) / t dir ° (median) | with refinement |", "|---|---|---|"]
+    lines = ["| model | motion network: rot ° (median) / t dir ° (median) | with refinement | five-point poses "
+             "| five-point, then refinement (the default) |", "|---|---|---|---|---|"]
     for spec in args.checkpoint:
         name, _, path = spec.rpartition("=")
         name = name or path
         r = result["models"][name] = evaluate_checkpoint(path, rig)
         cells = [f"{r[k]['rot_deg']:.2f} ({r[k]['rot_deg_median']:.2f}) / {r[k]['trans_dir_deg']:.1f} "
-                 f"({r[k]['trans_dir_deg_median']:.1f})" for k in ("motion_network", "refined")]
-        lines.append(f"| {name} | {cells[0]} | {cells[1]} |")
+                 f"({r[k]['trans_dir_deg_median']:.1f})" for k, *_ in VARIANTS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     from deepv2cd.utils.atomic import atomic_write_text
 
     atomic_write_text(args.out.with_suffix(".json"), json.dumps(result, indent=2) + "\n")
+    shares = [m["five_point"]["five_point_share"] for m in result["models"].values()]
+    share = ", ".join("-" if v is None else f"{100 * v:.0f} %" for v in shares) + " of the pairs"
     header = ("# A real stereo rig\n\n"
               f"Real stereo pairs with a calibrated relative pose ({len(rig['frames'])} pairs of OpenCV's stereo "
               f"samples, both ways; the cameras turn by {rig['rotation_deg']:.2f}° (identity poses' error), the "
-              f"baseline is sideways):\n\n")
+              f"baseline is sideways). Five-point poses: SIFT matches and five-point RANSAC on the 640 x 480 "
+              f"frames, scaled by the network's depth, where reliable ({share}):\n\n")
     atomic_write_text(args.out.with_suffix(".md"), header + "\n".join(lines) + "\n")
     return 0
 

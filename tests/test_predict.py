@@ -398,17 +398,24 @@ def test_refine_poses_option_reaches_the_model_and_the_summary(tmp_path, tiny_ch
     # larger frames (100 x 300) are read at twice the network's size where the poses are aligned
     # (refinement_scale 2; the depth written there too), at the network's size without the refinement
     big = write_frames(tmp_path / "big", 3, size=(100, 300), intrinsics="190 190 149.5 49.5")
-    for flag, size in (("--refine-poses", (64, 192)), ("--no-refine-poses", (32, 96))):
-        out = tmp_path / f"big{flag}"
+    for flag, source, size in (("--refine-poses", "network", (64, 192)), ("--no-refine-poses", "network", (32, 96)),
+                               ("--no-refine-poses", "five-point", (32, 96))):
+        out = tmp_path / f"big{flag}{source}"
         assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(big), "--out", str(out),
-                     "--no-progress", "--device", "cpu", flag]) == 0
-        assert json.loads((out / "summary.json").read_text())["input"]["size"] == list(size)
+                     "--no-progress", "--device", "cpu", flag, "--pose-source", source]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["input"]["size"] == list(size) and summary["options"]["pose_source"] == source
+        # the five-point poses match the frames at their own size, read a second time
+        assert summary["options"]["match_size"] == ([100, 300] if source == "five-point" else None)
         assert np.load(out / "kf_000000" / "depth.npy").shape == size
+        # random frames give no reliable match: the network's poses stay, and the summary says so
+        assert summary["keyframes"][0]["stats"].get("five_point_frames") == (0 if source == "five-point" else None)
     # --refinement-scale overrides the model's: 1.5 x the network's 32 x 96 is 48 x 144, and the
     # summary says which scale aligned the poses
     out = tmp_path / "big-x1.5"
     assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(big), "--out", str(out),
-                 "--no-progress", "--device", "cpu", "--refine-poses", "--refinement-scale", "1.5"]) == 0
+                 "--no-progress", "--device", "cpu", "--refine-poses", "--refinement-scale", "1.5",
+                 "--pose-source", "network"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["input"]["size"] == [48, 144] and summary["options"]["refinement_scale"] == 1.5
     assert np.load(out / "kf_000000" / "depth.npy").shape == (48, 144)
@@ -439,6 +446,9 @@ def test_predict_runs_on_the_real_clips(tmp_path, tiny_checkpoint, clip, capsys)
     assert summary["input"]["intrinsics_source"].endswith("intrinsics.txt")
     depth = np.load(out / "kf_000000" / "depth.npy")
     assert depth.shape == (32, 96) and np.isfinite(depth).all() and (depth > 0).all()
+    # the five-point poses match the frames read again as large as they allow in the model's 3:1
+    # aspect: 6 x 32 = 192 rows for the KITTI clips, 640 / 96 = 6.7 x the network's size indoors
+    assert summary["options"]["match_size"] == ([192, 576] if clip.startswith("kitti") else [213, 640])
     assert read_poses_kitti(out / "trajectory_kitti.txt").shape == (n, 4, 4)
 
 

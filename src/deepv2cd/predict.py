@@ -104,6 +104,8 @@ class KeyframeResult:
         confidence: ``[H, W]`` f in [0, 1], or None.
         poses: ``[n, 4, 4]`` world-to-camera poses of ``window.indices`` (time order) in the
             keyframe's camera coordinates: the keyframe's pose is the identity.
+        five_point: with five-point poses, one row per neighbour (``Prediction.five_point``,
+            ``frame`` as a position in ``window.indices``); None otherwise.
     """
 
     window: Window
@@ -113,6 +115,7 @@ class KeyframeResult:
     entropy: torch.Tensor
     confidence: torch.Tensor | None
     poses: torch.Tensor
+    five_point: list[dict] | None = None
 
 
 def _field(pred, name: str, b: int):
@@ -136,7 +139,8 @@ def _batches(windows: Sequence[Window], batch_size: int) -> Iterator[list[Window
 def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Window], iterations: int | None = None,
                 mode: str = "keyframe", batch_size: int = 1, progress: bool = False,
                 precision: str = "auto", refine_poses: bool | None = None,
-                poses: torch.Tensor | None = None) -> Iterator[KeyframeResult]:
+                poses: torch.Tensor | None = None, pose_source: str | None = None,
+                match_frames=None) -> Iterator[KeyframeResult]:
     """Run ``model.predict`` on every window, yielding results as they come (long videos stream).
 
     Args:
@@ -154,6 +158,10 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
             :meth:`~deepv2cd.DeepV2cD.predict`).
         poses: known world-to-camera poses of every frame ``[T, 4, 4]`` in metres (None: the
             model's own): each window's depth is predicted with them, and its poses are these.
+        pose_source: ``"five-point"`` or ``"network"`` (None: the model's default; see
+            :meth:`~deepv2cd.DeepV2cD.predict`).
+        match_frames: the same frames read larger (an object with ``images(indices)``), given to
+            ``predict`` as ``alignment_images``: the five-point poses match them.
     """
     from tqdm.auto import tqdm
 
@@ -163,7 +171,7 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
         raise ValueError(f"batch_size: expected a positive integer, got {batch_size}")
     load = frames.images if hasattr(frames, "images") else (lambda idx: frames[list(idx)])
     K = torch.as_tensor(intrinsics, dtype=torch.float32).reshape(4)
-    extra = predict_options(model, precision, refine_poses)
+    extra = predict_options(model, precision, refine_poses, pose_source)
     if poses is not None:
         if "poses" not in inspect.signature(model.predict).parameters:
             raise ValueError(f"poses: {type(model).__name__}.predict takes no known poses")
@@ -179,6 +187,8 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
             images = torch.stack([load(w.indices) for w in batch])
             if poses is not None:
                 extra["poses"] = torch.stack([poses[list(w.indices)] for w in batch])
+            if match_frames is not None:
+                extra["alignment_images"] = torch.stack([match_frames.images(w.indices) for w in batch])
             with torch.no_grad():
                 pred = model.predict(images, K.expand(len(batch), 4), iterations=iterations,
                                      keyframe=batch[0].position, mode=mode, **extra)
@@ -187,6 +197,7 @@ def run_windows(model, frames, intrinsics: torch.Tensor, windows: Sequence[Windo
                     window=w, image=images[b, w.position], depth=_field(pred, "depth", b),
                     sigma=_field(pred, "sigma", b), entropy=_field(pred, "entropy", b),
                     confidence=_field(pred, "confidence", b), poses=pred.poses[b].detach().cpu().double(),
+                    five_point=None if getattr(pred, "five_point", None) is None else pred.five_point[b],
                 )
             bar.update(len(batch))
     finally:
@@ -335,11 +346,12 @@ def range_end_share(depth: torch.Tensor, min_depth: float, max_depth: float, mar
     return float(((d <= min_depth + span) | (d >= max_depth - span)).double().mean())
 
 
-def predict_options(model, precision: str = "auto", refine_poses: bool | None = None) -> dict:
+def predict_options(model, precision: str = "auto", refine_poses: bool | None = None,
+                    pose_source: str | None = None) -> dict:
     """The keyword arguments of ``model.predict`` for these options, those it takes.
 
-    Models of other kinds (wrappers, baselines) may take neither a precision nor ``refine_poses``;
-    asking such a model for a pose refinement is an error rather than silently ignored.
+    Models of other kinds (wrappers, baselines) may take neither a precision, ``refine_poses`` nor
+    ``pose_source``; asking such a model for one is an error rather than silently ignored.
     """
     params = inspect.signature(model.predict).parameters
     out = {"precision": precision} if "precision" in params else {}
@@ -347,6 +359,10 @@ def predict_options(model, precision: str = "auto", refine_poses: bool | None = 
         if "refine_poses" not in params:
             raise ValueError(f"refine_poses: {type(model).__name__}.predict has no photometric pose refinement")
         out["refine_poses"] = refine_poses
+    if pose_source is not None:
+        if "pose_source" not in params:
+            raise ValueError(f"pose_source: {type(model).__name__}.predict has no choice of pose source")
+        out["pose_source"] = pose_source
     return out
 
 
@@ -370,7 +386,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
                      names: Sequence[str], timestamps: Sequence[float], iterations: int | None = None,
                      mode: str = "keyframe", keep: float = 100.0, binary_ply: bool = True, batch_size: int = 1,
                      progress: bool = False, keep_results: bool = False, precision: str = "auto",
-                     refine_poses: bool | None = None, poses: torch.Tensor | None = None) -> dict:
+                     refine_poses: bool | None = None, poses: torch.Tensor | None = None,
+                     pose_source: str | None = None, match_frames=None) -> dict:
     """Run every window and write all outputs (see :mod:`deepv2cd.io.outputs`) into ``out_dir``.
 
     Keyframes are written as they are predicted, so a long video never holds more than one batch of
@@ -378,8 +395,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
 
     Args:
         model, frames, intrinsics, windows, iterations, mode, batch_size, progress, precision,
-            refine_poses, poses: as for :func:`run_windows` (with known poses the trajectory is
-            theirs, moved to the first frame).
+            refine_poses, poses, pose_source, match_frames: as for :func:`run_windows` (with known
+            poses the trajectory is theirs, moved to the first frame).
         out_dir: an existing folder (the command line builds it under a temporary name).
         names: every frame's name; timestamps: every frame's time in seconds.
         keep: percentage of the most certain pixels kept in the point clouds.
@@ -396,7 +413,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
     cfg = getattr(model, "config", None)
     for result in run_windows(model, frames, intrinsics, windows, iterations=iterations, mode=mode,
                               batch_size=batch_size, progress=progress, precision=precision,
-                              refine_poses=refine_poses, poses=poses):
+                              refine_poses=refine_poses, poses=poses, pose_source=pose_source,
+                              match_frames=match_frames):
         entries.append(write_keyframe(out_dir, result, intrinsics, names, timestamps, keep=keep,
                                       binary_ply=binary_ply))
         if hasattr(cfg, "min_depth") and hasattr(cfg, "max_depth"):
@@ -404,6 +422,8 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
         entries[-1]["stats"]["parallax_px"] = keyframe_parallax(result.depth, result.poses, intrinsics,
                                                                 result.window.position)
         entries[-1]["stats"]["turn_deg"] = window_turn(result.poses)
+        if result.five_point is not None:  # which neighbours the five-point poses posed
+            entries[-1]["stats"]["five_point_frames"] = sum(r["used"] for r in result.five_point)
         window_poses.append((result.window, result.poses))
         if keep_results:
             kept.append(result)

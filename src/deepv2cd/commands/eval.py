@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from .predict import add_refinement_scale_argument, with_refinement_scale
+from .predict import add_pose_source_argument, add_refinement_scale_argument, with_refinement_scale
 
 NAME = "eval"
 HELP = "evaluate a checkpoint on a data set (metrics.json and a report)"
@@ -68,6 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
     add_refinement_scale_argument(p)
+    add_pose_source_argument(p)
     p.add_argument("--known-poses", action="store_true",
                    help="give the model the ground-truth poses: the depth with known poses (DeepV2D's "
                         "'with ground-truth poses' rows); no pose errors")
@@ -264,7 +265,7 @@ def run(args) -> int:
                        report=not args.no_report, samples=args.samples, progress=not args.no_progress,
                        model_info=model_description(model, str(stem)), run_info=run_info,
                        overwrite=args.overwrite, precision=args.precision, refine_poses=args.refine_poses,
-                       known_poses=args.known_poses)
+                       known_poses=args.known_poses, pose_source=args.pose_source)
     print(main_table(results))
     if args.data == "tum-rgbd" and not args.no_trajectory and not args.known_poses:
         _trajectories(model, dataset, Path(out), args)

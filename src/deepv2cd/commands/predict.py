@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import sys
@@ -101,6 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="refine the poses by direct photometric alignment through the final depth "
                         "(default: the model's setting, on for the shipped models)")
     add_refinement_scale_argument(p)
+    add_pose_source_argument(p)
     p.add_argument("--poses", default=None,
                    help="known camera poses, one per input frame in order (GPS/IMU, lidar odometry): a KITTI "
                         "odometry file (12 numbers a line) or a TUM trajectory (timestamp tx ty tz qx qy qz qw), "
@@ -117,6 +119,22 @@ def add_refinement_scale_argument(p: argparse.ArgumentParser) -> None:
                    help="align the poses at up to X times the network's size, never above the frames' own "
                         "(default: the model's, 3 driving / 2 indoor; 1 = the network's size). Larger is "
                         "slower and, on KITTI-size frames, a little more accurate (docs/predict.md)")
+
+
+def add_pose_source_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pose-source", default=None, choices=["five-point", "network"],
+                   help="five-point: where SIFT matches and five-point RANSAC on the frames are reliable, "
+                        "their poses (scaled by the predicted depth) replace the motion network's before the "
+                        "refinement: wide baselines, photos, stereo pairs; network: the motion network's "
+                        "alone (default: five-point)")
+
+
+def pose_source_used(model, asked: str | None) -> str | None:
+    """``--pose-source`` if given, else the default of ``model.predict`` (None: it has no such choice)."""
+    if asked is not None:
+        return asked
+    param = inspect.signature(model.predict).parameters.get("pose_source")
+    return None if param is None else param.default
 
 
 def with_refinement_scale(model, scale: float | None):
@@ -245,8 +263,9 @@ def check_out(out: str, overwrite: bool) -> None:
         raise FileExistsError(f"{p}: output folder exists and is not empty (choose another --out or --overwrite)")
 
 
-def load_input(args, size: tuple[int, int]):
-    """The :class:`ImageFolder` of ``--input`` and the warnings it raised (printed, and shown in the page)."""
+def load_input(args, size: tuple[int, int], quiet: bool = False):
+    """The :class:`ImageFolder` of ``--input`` and the warnings it raised (printed, and shown in the
+    page; ``quiet``: neither, for a second reading of the same frames at another size)."""
     from ..data.folder import ImageFolder
 
     with warnings.catch_warnings(record=True) as caught:
@@ -254,22 +273,30 @@ def load_input(args, size: tuple[int, int]):
         folder = ImageFolder(args.input, intrinsics=args.intrinsics, size=size, step=args.every,
                              max_frames=args.max_frames, crop=getattr(args, "crop", False),
                              distortion=getattr(args, "distortion", None))
-    notes = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    notes = [] if quiet else [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
     return folder, notes
 
 
-def read_size(args, cfg, refine: bool) -> tuple[int, int]:
+# Five-point poses match SIFT features on frames read this large (the long side, never above the
+# frames' own): more detail pins the pose down; 1280 keeps a 4K video's windows small in memory.
+MATCH_LONG_SIDE = 1280
+
+
+def read_size(args, cfg, refine: bool, five_point: bool = False) -> tuple[int, int]:
     """The size the frames are read at: the network's, or with the pose refinement up to
     ``config.refinement_scale`` times it (never above the frames' own), where ``predict`` aligns the
-    poses; ``predict`` gives the networks the frames at their size either way."""
+    poses and the maps are written; ``five_point``: the size the five-point poses match them at, as
+    large as :data:`MATCH_LONG_SIDE` allows. ``predict`` gives the networks the frames at their size."""
     from ..data.folder import ImageFolder, centre_crop_box
     from ..models.refinement import refinement_size
 
     net = (int(cfg.height), int(cfg.width))
-    scale = float(getattr(cfg, "refinement_scale", 1.0))
-    if not refine or scale <= 1.0:
+    scale = float(getattr(cfg, "refinement_scale", 1.0)) if refine else 1.0
+    if five_point:
+        scale = max(scale, MATCH_LONG_SIDE / max(net))
+    if scale <= 1.0:
         return net
     with warnings.catch_warnings():  # the real read below warns about what matters
         warnings.simplefilter("ignore")
@@ -346,7 +373,11 @@ def run(args) -> int:
         model.compile_networks()
     cfg = model.config
     refine = pose_refinement_used(model, args.refine_poses) and args.poses is None
+    pose_source = None if args.poses is not None else pose_source_used(model, args.pose_source)
     folder, notes = load_input(args, read_size(args, cfg, refine))
+    match = None  # the same frames, larger, for the five-point matching
+    if pose_source == "five-point" and read_size(args, cfg, refine, True) != tuple(folder.size):
+        match = load_input(args, read_size(args, cfg, refine, True), quiet=True)[0]
     known = None if args.poses is None else read_known_poses(args.poses, folder)
     total = len(folder)
     short_folder = not folder.is_video and total <= SINGLE_CLIP_MAX
@@ -371,7 +402,9 @@ def run(args) -> int:
                                   iterations=args.iterations, mode=mode, keep=args.keep,
                                   binary_ply=not args.ascii_ply, batch_size=args.batch_size,
                                   progress=not args.no_progress, precision=precision,
-                                  refine_poses=args.refine_poses, poses=known)
+                                  refine_poses=args.refine_poses, poses=known,
+                                  pose_source=None if known is not None else args.pose_source,
+                                  match_frames=match)
         for warning in (range_warning(result["keyframes"], checkpoint, cfg),
                         parallax_warning(result["keyframes"], folder.size, cfg),
                         None if known is not None else turn_warning(result["keyframes"])):
@@ -395,7 +428,9 @@ def run(args) -> int:
                         "keep": args.keep, "precision": precision,
                         "pose_refinement": refine,
                         "refinement_scale": float(cfg.refinement_scale) if refine else None,
-                        "poses": "given: " + str(Path(args.poses).resolve()) if known is not None else "model"},
+                        "poses": "given: " + str(Path(args.poses).resolve()) if known is not None else "model",
+                        "pose_source": pose_source,
+                        "match_size": list(match.size) if match is not None else None},
             **result,
         }
         atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=1))

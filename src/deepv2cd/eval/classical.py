@@ -24,7 +24,7 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -55,11 +55,14 @@ class FivePointPose:
             (``x1 = R x0 + t``, the project's world-to-camera convention with the first frame as
             the world), with a unit translation (two views have no scale); None if it failed.
         matches: ratio-test matches; inliers: those RANSAC kept and that lie in front of both cameras.
+        points0, points1: ``[inliers, 2]`` pixel coordinates of those inliers in each image (x, y).
     """
 
     pose: np.ndarray | None
     matches: int
     inliers: int
+    points0: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False, compare=False)
+    points1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False, compare=False)
 
     @property
     def inlier_ratio(self) -> float:
@@ -94,12 +97,26 @@ def _camera_matrix(K) -> np.ndarray:
     return k
 
 
+def sift_features(image, features: int = 4000):
+    """SIFT keypoints ``[M, 2]`` (x, y pixels) and descriptors ``[M, 128]`` of one image (grey levels).
+
+    ``image``: ``[3, H, W]`` tensor in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8; ``features``:
+    the most keypoints kept. Computed once per frame, matched against many (:func:`five_point_pose`).
+    """
+    cv2 = _need_cv2()
+    grey = _grey_uint8(image)
+    keypoints, descriptors = cv2.SIFT_create(features).detectAndCompute(grey, None)
+    points = np.float64([k.pt for k in keypoints]).reshape(-1, 2)
+    return points, (np.zeros((0, 128), np.float32) if descriptors is None else descriptors), grey.shape
+
+
 def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
                     threshold_px: float = 1.0, seed: int = 0) -> FivePointPose:
     """The pose of ``image1``'s camera relative to ``image0``'s from SIFT matches and five-point RANSAC.
 
     Args:
-        image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` uint8 arrays (RGB), same size.
+        image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` uint8 arrays (RGB), same
+            size; or either one's :func:`sift_features` (computed once for many pairs).
         K: ``(fx, fy, cx, cy)`` or ``[3, 3]`` in pixels of these images.
         features: SIFT keypoints per image; ratio: Lowe's ratio test; threshold_px: RANSAC's
             epipolar distance; seed: OpenCV's random state (RANSAC draws its samples from it).
@@ -108,23 +125,24 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
         :class:`FivePointPose` (``pose`` None when fewer than 5 matches are left).
     """
     cv2 = _need_cv2()
-    g0, g1 = _grey_uint8(image0), _grey_uint8(image1)
-    if g0.shape != g1.shape:
-        raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
+    (p0, d0, size0), (p1, d1, size1) = (x if isinstance(x, tuple) else sift_features(x, features)
+                                        for x in (image0, image1))
+    if size0 != size1:
+        raise ValueError(f"images: expected the same size, got {size0[::-1]} and {size1[::-1]} (W x H)")
     Km = _camera_matrix(K)
     cv2.setRNGSeed(seed)
-    sift = cv2.SIFT_create(features)
-    k0, d0 = sift.detectAndCompute(g0, None)
-    k1, d1 = sift.detectAndCompute(g1, None)
-    if d0 is None or d1 is None or len(k0) < 5 or len(k1) < 5:
+    if len(p0) < 5 or len(p1) < 5:
         return FivePointPose(None, 0, 0)
     pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d0, d1, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
     if len(good) < 5:
         return FivePointPose(None, len(good), 0)
-    p0 = np.float64([k0[m.queryIdx].pt for m in good])
-    p1 = np.float64([k1[m.trainIdx].pt for m in good])
-    E, mask = cv2.findEssentialMat(p0, p1, Km, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    p0 = p0[[m.queryIdx for m in good]]
+    p1 = p1[[m.trainIdx for m in good]]
+    try:
+        E, mask = cv2.findEssentialMat(p0, p1, Km, method=cv2.RANSAC, prob=0.999, threshold=threshold_px)
+    except cv2.error:  # a degenerate sample set (all matches on a line or a point) fails inside the solver
+        return FivePointPose(None, len(good), 0)
     if E is None or E.shape != (3, 3):  # several solutions stacked, or none: keep the first or give up
         if E is None or E.shape[0] < 3:
             return FivePointPose(None, len(good), 0)
@@ -132,7 +150,8 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
     inliers, R, t, mask = cv2.recoverPose(E, p0, p1, Km, mask=mask)
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
-    return FivePointPose(pose, len(good), int(inliers))
+    keep = mask.ravel() > 0
+    return FivePointPose(pose, len(good), int(inliers), p0[keep], p1[keep])
 
 
 def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:

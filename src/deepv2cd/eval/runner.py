@@ -297,7 +297,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
              limit: int | None = None, iterations: int | None = None, device: str | torch.device = "cpu",
              report: bool = True, samples: int = 4, progress: bool = True, model_info: dict | None = None,
              run_info: dict | None = None, overwrite: bool = False, precision: str = "auto",
-             refine_poses: bool | None = None, known_poses: bool = False) -> dict:
+             refine_poses: bool | None = None, known_poses: bool = False, pose_source: str | None = None) -> dict:
     """Evaluate ``model`` on ``dataset`` with ``protocol`` and write ``metrics.json`` (and a report).
 
     Args:
@@ -322,6 +322,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         refine_poses: pose refinement on or off (None: the model's); written as ``protocol.pose_refinement``.
         known_poses: give the model each clip's ground-truth poses (``predict(..., poses=...)``): the
             depth with known poses, as DeepV2D's tables report it; no pose errors then.
+        pose_source: ``"five-point"`` or ``"network"`` (None: the model's default); written as
+            ``protocol.pose_source`` with the share of neighbours the five-point poses posed.
 
     Returns:
         The ``metrics.json`` content: ``{"protocol", "depth", "regions", "sparsification",
@@ -359,8 +361,10 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
     from ..models.precision import resolve_precision
     from ..predict import pose_refinement_label, pose_refinement_used, predict_options
 
-    options = predict_options(model, precision, refine_poses)
     takes = inspect.signature(model.predict).parameters
+    if pose_source is None and "pose_source" in takes and not known_poses:
+        pose_source = takes["pose_source"].default
+    options = predict_options(model, precision, refine_poses, None if known_poses else pose_source)
     if known_poses and "poses" not in takes:
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
@@ -371,7 +375,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         options["precision"] = precision = resolve_precision(precision, device_type)
     acc = _Accumulator(protocol)
     shown: list[Sample] = []
-    frames, size, undistorted, alignment_size = None, None, set(), None
+    frames, size, undistorted, alignment_size, five_point = None, None, set(), None, []
     for i in tqdm(range(n), desc=f"eval {protocol.name}", unit="clip", disable=not progress):
         clip = dataset[i]
         frames, size = clip.num_frames, clip.size
@@ -386,6 +390,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
             alignment_size = list(clip.meta["alignment_images"].shape[-2:])
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
+        five_point += [r["used"] for rows in (getattr(pred, "five_point", None) or []) for r in rows]
         sample = acc.add(pred, clip)
         if sample is not None and len(shown) < samples:
             sample.name = _clip_name(clip.meta, i)
@@ -403,6 +408,8 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "precision": precision if takes_precision else None,
         "pose_refinement": "none" if known_poses else pose_refinement_label(model, refine_poses),
         "poses_given": "ground truth" if known_poses else None,
+        "pose_source": None if known_poses else pose_source,
+        "five_point_share": round(sum(five_point) / len(five_point), 4) if five_point else None,
         "frames": frames,
         "size": list(size) if size else None,
         "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames

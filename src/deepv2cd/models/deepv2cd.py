@@ -23,9 +23,11 @@ from torch import nn
 from .._checks import check_intrinsics, check_shape
 from ..geometry import PhotometricRefinement, resize_intrinsics, se3_inverse
 from .checkpoint import check_state, load_checkpoint, save_checkpoint
+from .compiling import compile_networks
 from .config import INFERENCE_SETTINGS, ModelConfig
 from .depth import DepthNetwork
-from .inputs import as_clip_images, as_intrinsics, as_poses, resize_clip, resize_maps
+from .five_point import five_point_clip, keep_consistent
+from .inputs import as_clip_images, as_intrinsics, as_poses, check_predict_options, resize_clip, resize_maps
 from .motion import FlowOverride, MotionNetwork
 from .outputs import DepthOutput, ModelOutput, MotionOutput, Prediction, scale_translation
 from .precision import autocast, resolve_precision
@@ -259,6 +261,7 @@ class DeepV2cD(nn.Module):
         refine_poses: bool | None = None,
         poses: Any = None,
         alignment_images: Any = None,
+        pose_source: str = "five-point",
     ) -> Prediction:
         """Poses, keyframe depth and uncertainty of a clip, in metres, under ``torch.inference_mode``.
 
@@ -289,8 +292,14 @@ class DeepV2cD(nn.Module):
                 ``[B, N, 4, 4]`` (GPS/IMU, lidar odometry, motion capture): the depth network runs
                 once with them and the motion network and the refinement not at all; the depth
                 is then metric. The poses returned are these, relative to the keyframe.
-            alignment_images: the same N frames at another (larger) size, same view, for the
-                refinement to align instead of ``images`` resized (a data loader's full frames).
+            alignment_images: the same N frames at another (larger) size, same view (a data
+                loader's full frames): the five-point poses match them, and the refinement aligns
+                them (at up to ``config.refinement_scale`` times the network's size) instead of
+                ``images`` resized.
+            pose_source: ``"five-point"`` (default): where SIFT matches and five-point RANSAC on
+                the frames as given are reliable, their pose, scaled by the network's depth,
+                replaces the motion network's before the refinement (:mod:`.five_point`; wide
+                baselines, photos; rows in ``Prediction.five_point``). ``"network"``: its alone.
 
         Returns:
             :class:`Prediction`: ``depth``, ``sigma`` (metres, times ``config.sigma_calibration``),
@@ -300,20 +309,14 @@ class DeepV2cD(nn.Module):
         clip = as_clip_images(images)
         B, N, _, H, W = clip.shape
         K = as_intrinsics(intrinsics, B)
-        if isinstance(keyframe, bool) or not isinstance(keyframe, int) or not 0 <= keyframe < N:
-            raise ValueError(f"keyframe: expected a frame index in [0, {N}), got {keyframe!r}")
         iterations = self.config.iterations if iterations is None else iterations
-        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
-            raise ValueError(f"iterations: expected a positive integer, got {iterations!r}")
-        if mode not in ("keyframe", "global"):
-            raise ValueError(f"mode: expected 'keyframe' or 'global', got {mode!r}")
-        if refine_poses is not None and not isinstance(refine_poses, bool):
-            raise ValueError(f"refine_poses: expected True, False or None, got {refine_poses!r}")
+        check_predict_options(N, keyframe, iterations, mode, refine_poses, pose_source)
         known = None if poses is None else as_poses(poses, B, N)
         if known is not None and (refine_poses or mode == "global"):
             raise ValueError("poses: given poses are used as they are (no refine_poses, no global mode)")
         refine_poses = self.config.photometric_refinement if refine_poses is None else refine_poses
         refine_poses = refine_poses and known is None
+        five_point = None
 
         order = [keyframe] + [i for i in range(N) if i != keyframe]
         device = next(self.parameters()).device
@@ -333,20 +336,28 @@ class DeepV2cD(nn.Module):
                     out = self.forward(net_clip, net_K, iterations=iterations, mode=mode, precision=precision,
                                        intermediate=False)
                     d, final = out.depth[-1], out.final_poses
+                    if pose_source == "five-point":  # matched on the largest frames at hand
+                        match_clip, match_K = (clip, K) if alignment_images is None else alignment_frames(
+                            clip, K, net_clip, None, resized, alignment_images, order)
+                        final, five_point = five_point_clip(match_clip, match_K, d.depth, final,
+                                                            self.config.depth_scale)
+                        if any(r["used"] for rows in five_point for r in rows):  # the depth of these poses
+                            d = self._final_depth(net_clip, final, net_K, precision)
                 else:  # relative to the keyframe, as the networks' own
                     known = known[:, order].to(device)
                     final = self._poses_in((known @ se3_inverse(known[:, :1])).to(net_clip.dtype))
                     self._check_clip(net_clip, net_K)
-                    with autocast(precision, device):
-                        d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)
+                    d = self._final_depth(net_clip, final, net_K, precision)
                 if refine_poses:  # through the final depth, at up to refinement_scale x the network's size
                     ref_clip, ref_K = alignment_frames(clip, K, net_clip, self.config.refinement_scale, resized,
                                                        alignment_images, order)
+                    start = final
                     final = self._refine(ref_clip, d, final, ref_K, PhotometricRefinement(),
                                          extra_levels(tuple(ref_clip.shape[-2:]), net_size))
+                    if five_point is not None:  # a refined pose must still fit the five-point matches
+                        final = keep_consistent(final, start, five_point)
                     if self.config.depth_after_refinement:  # the depth of the poses returned
-                        with autocast(precision, device):
-                            d = self.depth(net_clip, final, net_K, intermediate=False, uncertainty=True)
+                        d = self._final_depth(net_clip, final, net_K, precision)
         finally:
             self.train(was_training)
 
@@ -367,29 +378,19 @@ class DeepV2cD(nn.Module):
             poses=poses,
             keyframe=keyframe,
             precision=precision,
+            five_point=None if five_point is None else [
+                [{**{k: v for k, v in r.items() if k != "matches"}, "frame": order[r["frame"]]} for r in rows]
+                for rows in five_point],
         )
+
+    def _final_depth(self, images, poses, intrinsics, precision: str) -> DepthOutput:
+        with autocast(precision, images.device):
+            return self.depth(images, poses, intrinsics, intermediate=False, uncertainty=True)
 
     # --- compilation ------------------------------------------------------------------------------
     def compile_networks(self, dynamic: bool | None = False) -> DeepV2cD:
-        """``torch.compile`` the convolutional parts in place (optional; eager is the default).
-
-        Compiled: the image encoders, the residual-flow U-Net, the 3D hourglasses and the depth and
-        uncertainty heads, i.e. the layers whose memory-bound batch norm, ReLU and sums the
-        compiler fuses. The geometry, the cost volume and the Gauss-Newton solve stay eager. The
-        parameters, checkpoints and outputs (to rounding) are unchanged; the first call of each
-        input size compiles (seconds to minutes), later calls reuse it.
-
-        Raises:
-            RuntimeError: this torch build cannot compile (e.g. no C++ compiler for the CPU backend),
-                raised at the first call.
-        """
-        parts = [self.motion.encoder, self.motion.flownet, self.depth.encoder, *self.depth.hourglasses,
-                 *self.depth.heads]
-        if self.depth.uncertainty is not None:
-            parts.append(self.depth.uncertainty)
-        for part in parts:
-            part.compile(dynamic=dynamic)
-        return self
+        """``torch.compile`` the convolutional parts in place (optional; see :func:`.compiling.compile_networks`)."""
+        return compile_networks(self, dynamic)
 
     # --- checkpoints ------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike, record: dict[str, Any] | None = None):

@@ -132,3 +132,17 @@ def resize_maps(x: torch.Tensor | None, to: tuple[int, int]) -> torch.Tensor | N
     if x is None or tuple(x.shape[-2:]) == tuple(to):
         return x
     return F.interpolate(x[:, None], size=to, mode="bilinear", align_corners=False)[:, 0]
+
+
+def check_predict_options(frames: int, keyframe, iterations, mode, refine_poses, pose_source) -> None:
+    """One clear ``ValueError`` for a bad option of :meth:`DeepV2cD.predict` (``frames``: N)."""
+    if isinstance(keyframe, bool) or not isinstance(keyframe, int) or not 0 <= keyframe < frames:
+        raise ValueError(f"keyframe: expected a frame index in [0, {frames}), got {keyframe!r}")
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+        raise ValueError(f"iterations: expected a positive integer, got {iterations!r}")
+    if mode not in ("keyframe", "global"):
+        raise ValueError(f"mode: expected 'keyframe' or 'global', got {mode!r}")
+    if refine_poses is not None and not isinstance(refine_poses, bool):
+        raise ValueError(f"refine_poses: expected True, False or None, got {refine_poses!r}")
+    if pose_source not in ("five-point", "network"):
+        raise ValueError(f"pose_source: expected 'five-point' or 'network', got {pose_source!r}")

@@ -153,6 +153,9 @@ class Prediction:
             order; the keyframe's pose is the identity.
         keyframe: index of the keyframe in the caller's order.
         precision: the precision the networks ran in, ``"fp32"`` or ``"bf16"``.
+        five_point: with ``pose_source="five-point"``, per clip one row per neighbour (``frame`` in
+            the caller's order, ``used``, ``inliers``, ``inlier_ratio``, ``scale``; see
+            :func:`deepv2cd.models.five_point.five_point_poses`); None otherwise.
     """
 
     depth: torch.Tensor
@@ -162,6 +165,7 @@ class Prediction:
     poses: torch.Tensor
     keyframe: int = 0
     precision: str = "fp32"
+    five_point: list[list[dict]] | None = None
 
 
 def scale_translation(poses: torch.Tensor, factor: float) -> torch.Tensor:

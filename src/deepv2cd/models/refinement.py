@@ -42,14 +42,16 @@ def alignment_frames(clip: torch.Tensor, intrinsics: torch.Tensor, net_clip: tor
 
     Args:
         clip: ``[B, N, 3, H, W]`` the frames given (keyframe first); intrinsics: ``[B, 4]`` for them.
-        net_clip: the same at the network's size; scale: ``config.refinement_scale``; resized:
-            whether the networks saw ``clip`` resized (else ``net_clip`` is ``clip``).
+        net_clip: the same at the network's size; scale: ``config.refinement_scale`` (None: ``given``
+            at its own size, as the five-point matching takes it); resized: whether the networks
+            saw ``clip`` resized (else ``net_clip`` is ``clip``).
         given: other frames of the same views, any size (``predict(..., alignment_images=)``), in
             the caller's order; ``order`` puts them keyframe first.
 
     Returns:
-        ``([B, N, 3, h, w], [B, 4])``: ``given`` when there are, else ``clip`` at up to ``scale``
-        times the network's size (never above its own).
+        ``([B, N, 3, h, w], [B, 4])``: ``given`` (resized down to ``scale`` times the network's
+        size where larger) when there are, else ``clip`` at up to ``scale`` times the network's
+        size (never above its own).
     """
     size, net_size = tuple(clip.shape[-2:]), tuple(net_clip.shape[-2:])
     if given is not None:
@@ -58,7 +60,12 @@ def alignment_frames(clip: torch.Tensor, intrinsics: torch.Tensor, net_clip: tor
             raise ValueError(f"alignment_images: expected the clip's {clip.shape[0]} x {clip.shape[1]} frames, "
                              f"got {frames.shape[0]} x {frames.shape[1]}")
         frames = frames[:, order if order is not None else slice(None)].to(clip.device)
-        return frames, resize_intrinsics(intrinsics, size, tuple(frames.shape[-2:]))
+        own = tuple(frames.shape[-2:])
+        K = resize_intrinsics(intrinsics, size, own)
+        limit = own if scale is None else refinement_size(own, net_size, scale)
+        if limit[0] < own[0] and limit[1] < own[1]:  # larger than the alignment's size: down to it
+            return resize_clip(frames, own, limit), resize_intrinsics(K, own, limit)
+        return frames, K
     ref_size = refinement_size(size, net_size, scale) if resized else net_size
     frames = net_clip if ref_size == net_size else resize_clip(clip, size, ref_size)
     return frames, resize_intrinsics(intrinsics, size, ref_size)

@@ -1,0 +1,260 @@
+"""Five-point poses for ``predict``: the classical two-view geometry, in metres through the network's depth.
+
+The motion network tracks the motions it was trained on (consecutive video frames) and walks off
+on wider ones: two photos of a room or a stereo pair. SIFT matches and Nister's five-point solver
+(:func:`deepv2cd.eval.classical.five_point_pose`) recover such a pose from the frames at their own
+size, but only up to scale. This module gives it the network's scale: the inlier matches are
+triangulated with the unit-length translation, and the ratio of the network's keyframe depth to
+the triangulated depth at those pixels (its median) is the translation's length in metres.
+
+Each neighbour keeps the motion network's pose where the five-point pose is not reliable
+(:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches) or its
+inliers hardly move (:data:`MIN_FLOW_PX`), so blurred, textureless or mostly moving frames and a
+camera that hardly moves fall back to the network. After the photometric refinement, a refined
+pose that no longer fits the five-point inliers gets the five-point pose back (:func:`keep_consistent`).
+
+Needs OpenCV (``opencv-python-headless``, a dependency of the package).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .._checks import check_shape
+from ..eval.classical import _camera_matrix, five_point_pose, sift_features
+
+# A refined pose is kept while the five-point inliers' median Sampson error under it stays within
+# this factor of the five-point pose's own (and within REFINED_FLOOR_PX): beyond, the alignment has
+# left the geometry the matches fix (as on wide baselines, where the network's depth is poor).
+REFINED_FACTOR = 2.0
+REFINED_FLOOR_PX = 0.5
+
+# The inliers must move by at least this much (median, pixels of the matched frames; twice RANSAC's
+# 1-pixel threshold): below, poses far from the truth fit them as well (a car creeping in traffic:
+# 380 inliers at 0.9 pixels gave a pose 2.9 degrees off), and the network's poses are kept.
+MIN_FLOW_PX = 2.0
+
+# Matches whose two rays meet at less than this angle fix no depth (a pure rotation has none).
+MIN_PARALLAX_DEG = 0.5
+# Fewer well-conditioned matches than this: the translation keeps the network's length.
+MIN_SCALE_POINTS = 10
+
+
+@dataclass(frozen=True)
+class Matches:
+    """The inlier matches of one five-point pose, kept to check a refined pose against them.
+
+    Attributes:
+        points0, points1: ``[M, 2]`` pixels in the keyframe and the neighbour; K: ``[4]`` for them;
+        median_px: their median Sampson error under the five-point pose (:func:`sampson_error`).
+    """
+
+    points0: np.ndarray
+    points1: np.ndarray
+    K: np.ndarray
+    median_px: float
+
+
+def triangulate_keyframe_depth(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray,
+                               K) -> tuple[np.ndarray, np.ndarray]:
+    """Depth in the first camera of matched pixels, and the angle between their two rays.
+
+    Solves ``z1 x1 = z0 R x0 + t`` for ``z0`` in least squares (the cross product with ``x1``
+    removes ``z1``): ``z0 = -((x1 x R x0) . (x1 x t)) / |x1 x R x0|^2``.
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates (x, y) in each image.
+        pose: ``[4, 4]`` mapping the first camera's points into the second's (``x1 = R x0 + t``).
+        K: ``(fx, fy, cx, cy)`` or ``[3, 3]``, the same for both images.
+
+    Returns:
+        ``(depth [M], parallax_deg [M])``: depth in the unit of ``t`` (negative behind the
+        camera), and the angle between the rays (0 where the motion gives no depth).
+
+    Example:
+        >>> g = np.eye(4); g[0, 3] = -1.0                # the second camera 1 m to the right
+        >>> z, a = triangulate_keyframe_depth(np.array([[60.0, 50.0]]), np.array([[10.0, 50.0]]), g,
+        ...                                   (100.0, 100.0, 60.0, 50.0))
+        >>> round(float(z[0]), 6), round(float(a[0]), 2)
+        (2.0, 26.57)
+    """
+    Ki = np.linalg.inv(_camera_matrix(K))
+    x0 = np.c_[points0, np.ones(len(points0))] @ Ki.T
+    x1 = np.c_[points1, np.ones(len(points1))] @ Ki.T
+    R, t = np.asarray(pose)[:3, :3], np.asarray(pose)[:3, 3]
+    rx0 = x0 @ R.T
+    a, b = np.cross(x1, rx0), np.cross(x1, t)
+    depth = -(a * b).sum(1) / np.maximum((a * a).sum(1), 1e-18)
+    parallax = np.degrees(np.arctan2(np.linalg.norm(a, axis=1), (rx0 * x1).sum(1)))
+    return depth, parallax
+
+
+def metric_scale(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K, depth: np.ndarray) -> float | None:
+    """The length in metres of ``pose``'s unit translation: median of ``depth`` over the triangulated depth.
+
+    Args:
+        points0, points1, pose, K: as in :func:`triangulate_keyframe_depth` (``pose`` with a unit
+            translation).
+        depth: ``[H, W]`` the first image's depth in metres (the network's), at the points' size.
+
+    Returns:
+        The scale, or None when fewer than :data:`MIN_SCALE_POINTS` matches lie in front of the
+        camera with a parallax of at least :data:`MIN_PARALLAX_DEG` (too little baseline).
+    """
+    z, parallax = triangulate_keyframe_depth(points0, points1, pose, K)
+    H, W = depth.shape
+    x = np.clip(np.rint(points0[:, 0]).astype(int), 0, W - 1)
+    y = np.clip(np.rint(points0[:, 1]).astype(int), 0, H - 1)
+    d = depth[y, x]
+    ok = (z > 0) & (parallax >= MIN_PARALLAX_DEG) & np.isfinite(d) & (d > 0)
+    if ok.sum() < MIN_SCALE_POINTS:
+        return None
+    return float(np.median(d[ok] / z[ok]))
+
+
+def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torch.Tensor,
+                     network_poses: torch.Tensor, keyframe: int = 0) -> tuple[torch.Tensor, list[dict]]:
+    """Each neighbour's pose relative to the keyframe from five-point RANSAC, scaled by ``depth``.
+
+    Args:
+        images: ``[N, 3, H, W]`` in [0, 255] (larger is better: the frames as given).
+        intrinsics: ``[4]`` = ``(fx, fy, cx, cy)`` for ``images``.
+        depth: ``[H, W]`` the keyframe's depth in metres at the images' size (the network's).
+        network_poses: ``[N, 4, 4]`` world-to-camera poses in metres (the motion network's), kept
+            for frames without a reliable five-point pose; their translation length is kept too
+            where the matches have too little parallax to give a scale.
+        keyframe: index of the keyframe.
+
+    Returns:
+        ``(poses [N, 4, 4], rows)``: poses relative to the keyframe (identity there), in
+        ``network_poses``' dtype, and one row per neighbour: ``frame``, ``used`` (the five-point
+        pose taken), ``inliers``, ``inlier_ratio``, ``flow_px`` (the inliers' median displacement;
+        under :data:`MIN_FLOW_PX` the pose is not used) and ``scale`` (metres per unit of the
+        five-point translation; None where the network's length was kept or the pose not used);
+        rows used also hold their inlier ``matches`` (:class:`Matches`, for :func:`keep_consistent`).
+    """
+    n = images.shape[0]
+    if images.dim() != 4 or images.shape[1] != 3:
+        raise ValueError(f"images: expected [N, 3, H, W], got shape {list(images.shape)}")
+    check_shape("depth", depth, [images.shape[-2], images.shape[-1]])
+    check_shape("network_poses", network_poses, [n, 4, 4])
+    net = network_poses.detach().cpu().double()
+    net = net @ torch.linalg.inv(net[keyframe])
+    poses, rows = net.clone(), []
+    K = intrinsics.detach().cpu().double().reshape(4)
+    d = depth.detach().cpu().double().numpy()
+    key = sift_features(images[keyframe])
+    for j in range(n):
+        if j == keyframe:
+            continue
+        ref = five_point_pose(key, images[j], K)
+        flow = float(np.median(np.linalg.norm(ref.points1 - ref.points0, axis=1))) if ref.inliers else 0.0
+        row = {"frame": j, "used": False, "inliers": ref.inliers, "inlier_ratio": round(ref.inlier_ratio, 3),
+               "flow_px": round(flow, 2), "scale": None}
+        rows.append(row)
+        if not ref.reliable or flow < MIN_FLOW_PX:
+            continue
+        scale = metric_scale(ref.points0, ref.points1, ref.pose, K, d)
+        g = torch.from_numpy(ref.pose.copy())
+        g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
+        if not bool(torch.isfinite(g).all()):
+            continue
+        poses[j], row["used"], row["scale"] = g, True, None if scale is None else round(scale, 6)
+        row["matches"] = Matches(ref.points0, ref.points1, K.numpy(),
+                                 float(np.median(sampson_error(ref.points0, ref.points1, ref.pose, K))))
+    return poses.to(network_poses.dtype), rows
+
+
+def five_point_clip(frames: torch.Tensor, intrinsics: torch.Tensor, depth: torch.Tensor, poses: torch.Tensor,
+                    depth_scale: float = 1.0) -> tuple[torch.Tensor, list[list[dict]]]:
+    """:func:`five_point_poses` for a batch of clips, keyframe first, in a length unit of the caller's.
+
+    Args:
+        frames: ``[B, N, 3, H, W]`` the frames matched (any size); intrinsics: ``[B, 4]`` for them.
+        depth: ``[B, h, w]`` keyframe depth (resized to the frames' size here); poses: ``[B, N, 4, 4]``
+            the network's, in the same unit: ``depth_scale`` times metres (the networks' unit).
+
+    Returns:
+        ``(poses [B, N, 4, 4], rows per clip)``, the poses in ``poses``' unit and dtype.
+    """
+    try:
+        import cv2  # noqa: F401
+    except ImportError:
+        raise ImportError("pose_source='five-point' needs OpenCV (pip install opencv-python-headless); "
+                          "pose_source='network' runs without it") from None
+    size = tuple(frames.shape[-2:])
+    metres = torch.nn.functional.interpolate(depth.detach().float()[:, None], size=size, mode="bilinear",
+                                             align_corners=False)[:, 0] / depth_scale
+    out, rows = [], []
+    for b in range(frames.shape[0]):
+        g = poses[b].detach().clone()
+        g[:, :3, 3] /= depth_scale
+        g, r = five_point_poses(frames[b], intrinsics[b], metres[b], g)
+        g[:, :3, 3] *= depth_scale
+        out.append(g.to(device=poses.device, dtype=poses.dtype))
+        rows.append(r)
+    return torch.stack(out), rows
+
+
+def sampson_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K) -> np.ndarray:
+    """Sampson distance in pixels of each match to the epipolar geometry of ``pose``.
+
+    The first-order distance of the match ``(p0, p1)`` to the nearest pair that satisfies
+    ``p1^T F p0 = 0`` exactly, with ``F = K^-T [t]x R K^-1`` (Hartley & Zisserman, eq. 11.9);
+    the translation's length does not matter.
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates; pose: ``[4, 4]`` (``x1 = R x0 + t``);
+        K: ``(fx, fy, cx, cy)`` or ``[3, 3]``.
+
+    Returns:
+        ``[M]`` distances in pixels (NaN for every match where ``t`` is zero: no epipolar geometry).
+    """
+    Km = _camera_matrix(K)
+    R, t = np.asarray(pose, dtype=np.float64)[:3, :3], np.asarray(pose, dtype=np.float64)[:3, 3]
+    n = np.linalg.norm(t)
+    if n < 1e-12:
+        return np.full(len(points0), np.nan)
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) / n
+    Ki = np.linalg.inv(Km)
+    F = Ki.T @ tx @ R @ Ki
+    x0 = np.c_[points0, np.ones(len(points0))]
+    x1 = np.c_[points1, np.ones(len(points1))]
+    Fx0, Ftx1 = x0 @ F.T, x1 @ F
+    num = np.sum(x1 * Fx0, 1) ** 2
+    den = Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2
+    return np.sqrt(num / np.maximum(den, 1e-30))
+
+
+def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[list[dict]]) -> torch.Tensor:
+    """The refined poses, except where they left the five-point matches' geometry: those revert.
+
+    A neighbour whose five-point pose was used keeps its refined pose while the median Sampson
+    error of its inlier matches under it is at most ``max(REFINED_FACTOR x`` the five-point
+    pose's own ``, REFINED_FLOOR_PX)``; else it gets the five-point pose back. Each row gets
+    ``refined``: True (kept), False (reverted), None (not a five-point pose).
+
+    Args:
+        refined, five_point: ``[B, N, 4, 4]`` keyframe first, relative to the keyframe (any unit).
+        rows: :func:`five_point_clip`'s rows, updated in place.
+
+    Returns:
+        ``[B, N, 4, 4]`` like ``refined``.
+    """
+    out = refined.clone()
+    for b, clip_rows in enumerate(rows):
+        for row in clip_rows:
+            m = row.get("matches")
+            row["refined"] = None
+            if not row["used"] or m is None:
+                continue
+            j = row["frame"]
+            g = refined[b, j].detach().double().cpu().numpy()
+            error = float(np.median(sampson_error(m.points0, m.points1, g, m.K)))
+            row["refined"] = bool(error <= max(REFINED_FACTOR * m.median_px, REFINED_FLOOR_PX))
+            if not row["refined"]:
+                out[b, j] = five_point[b, j]
+    return out

@@ -1,0 +1,248 @@
+"""Five-point poses for predict: triangulation and scale against closed forms, poses on a rendered scene."""
+
+import math
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("cv2", reason="five-point poses need OpenCV (opencv-python-headless)")
+
+from deepv2cd import DeepV2cD  # noqa: E402
+from deepv2cd.eval.classical import direction_deg, rotation_deg  # noqa: E402
+from deepv2cd.geometry import se3_exp  # noqa: E402
+from deepv2cd.models import ModelConfig  # noqa: E402
+from deepv2cd.models.five_point import (  # noqa: E402
+    Matches,
+    five_point_clip,
+    five_point_poses,
+    keep_consistent,
+    metric_scale,
+    sampson_error,
+    triangulate_keyframe_depth,
+)
+
+K = (260.0, 250.0, 161.0, 118.0)  # fx, fy, cx, cy of 320 x 240 frames
+
+
+def _matrix(k=K):
+    return np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1.0]])
+
+
+def _project(points, pose, k=K):
+    cam = points @ pose[:3, :3].T + pose[:3, 3]
+    uv = cam @ _matrix(k).T
+    return uv[:, :2] / uv[:, 2:], cam[:, 2]
+
+
+def _pose(rotvec, t):
+    g = se3_exp(torch.tensor([*t, *rotvec], dtype=torch.float64)).numpy()
+    return g
+
+
+def test_triangulated_depth_and_parallax_match_the_scene():
+    rng = np.random.default_rng(0)
+    points = np.c_[rng.uniform(-2, 2, 50), rng.uniform(-1.5, 1.5, 50), rng.uniform(2, 8, 50)]
+    pose = _pose((0.02, -0.05, 0.01), (0.3, -0.05, 0.1))
+    p0, z0 = _project(points, np.eye(4))
+    p1, _ = _project(points, pose)
+    depth, parallax = triangulate_keyframe_depth(p0, p1, pose, K)
+    np.testing.assert_allclose(depth, z0, rtol=1e-9)
+    # the angle between the two rays at each point: between the camera centres seen from it
+    c1 = -pose[:3, :3].T @ pose[:3, 3]
+    a, b = points, points - c1
+    angle = np.degrees(np.arccos(np.sum(a * b, 1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)))
+    np.testing.assert_allclose(parallax, angle, atol=1e-6)
+
+
+def test_metric_scale_recovers_the_translation_length():
+    rng = np.random.default_rng(1)
+    pose = _pose((0.01, 0.04, 0.0), (-0.35, 0.02, 0.2))
+    unit = pose.copy()
+    unit[:3, 3] /= np.linalg.norm(pose[:3, 3])
+    # keyframe pixels on the integer grid, each at its own depth
+    p0 = np.c_[rng.integers(10, 310, 60), rng.integers(10, 230, 60)].astype(float)
+    z = rng.uniform(2.0, 9.0, 60)
+    rays = np.c_[p0, np.ones(60)] @ np.linalg.inv(_matrix()).T
+    points = rays * z[:, None]
+    p1, _ = _project(points, pose)
+    depth = np.zeros((240, 320))
+    depth[p0[:, 1].astype(int), p0[:, 0].astype(int)] = z
+    scale = metric_scale(p0, p1, unit, K, depth)
+    assert scale == pytest.approx(np.linalg.norm(pose[:3, 3]), rel=1e-6)
+    # a pure rotation has no parallax, so no scale
+    turn = _pose((0.0, 0.05, 0.0), (0.0, 0.0, 0.0))
+    p1, _ = _project(points, turn)
+    still = turn.copy()
+    still[0, 3] = 1.0
+    assert metric_scale(p0, p1, still, K, depth) is None
+
+
+def _texture(rng, size=512):
+    """Blobs and edges at several scales, the structure SIFT keys on."""
+    tex = np.zeros((size, size))
+    for cells in (8, 16, 32, 64, 128):
+        coarse = rng.uniform(0, 1, (cells, cells))
+        tex += np.kron(coarse, np.ones((size // cells, size // cells))) / cells ** 0.3
+    return 255 * (tex - tex.min()) / (tex.max() - tex.min())
+
+
+PLANES = (  # (normal n, offset d: n.x = d, in-plane axes u, v) of a room seen from near its centre
+    ((0, 0, 1.0), 7.0, (1, 0, 0), (0, 1, 0)),    # back wall
+    ((0, 1.0, 0), 1.4, (1, 0, 0), (0, 0, 1)),    # floor
+    ((1.0, 0, 0), -2.5, (0, 0, 1), (0, 1, 0)),   # left wall
+    ((1.0, 0, 0), 2.5, (0, 0, 1), (0, 1, 0)),    # right wall
+    ((0, 1.0, 0), -1.6, (1, 0, 0), (0, 0, 1)),   # ceiling
+)
+
+
+def render(pose, textures, k=K, size=(240, 320)):
+    """Image and depth of the room of :data:`PLANES` seen by the camera ``pose`` (world to camera)."""
+    H, W = size
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(_matrix(k)).T  # z = 1: s below is the depth
+    R, t = pose[:3, :3], pose[:3, 3]
+    centre = -R.T @ t
+    dirs = rays @ R  # world directions (R^T ray) for each pixel
+    best = np.full((H, W), np.inf)
+    image = np.zeros((H, W))
+    for (n, d, a, b), tex in zip(PLANES, textures):
+        n, a, b = map(np.asarray, (n, a, b))
+        denom = dirs @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (d - centre @ n) / denom
+        hit = (s > 0) & (s < best)
+        x = centre + np.where(hit, s, 0.0)[..., None] * dirs
+        tu = np.mod((x[hit] @ a) * 30.0, tex.shape[1] - 2)  # 30 texels a metre, sampled bilinearly
+        tv = np.mod((x[hit] @ b) * 30.0, tex.shape[0] - 2)
+        iu, iv = tu.astype(int), tv.astype(int)
+        fu, fv = tu - iu, tv - iv
+        image[hit] = ((1 - fv) * ((1 - fu) * tex[iv, iu] + fu * tex[iv, iu + 1])
+                      + fv * ((1 - fu) * tex[iv + 1, iu] + fu * tex[iv + 1, iu + 1]))
+        best[hit] = s[hit]
+    return image, best
+
+
+@pytest.fixture(scope="module")
+def room_pair():
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    truth = _pose((0.03, -0.12, 0.02), (0.45, 0.05, -0.2))  # a wide two-view baseline, 7 degrees of turn
+    key, depth = render(np.eye(4), textures)
+    other, _ = render(truth, textures)
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    return images, torch.from_numpy(depth).float(), truth
+
+
+def test_five_point_poses_recover_a_rendered_wide_baseline(room_pair):
+    images, depth, truth = room_pair
+    network = torch.eye(4).repeat(2, 1, 1)  # a network that saw no motion at all
+    poses, rows = five_point_poses(images, torch.tensor(K), depth, network)
+    assert rows[0]["used"] and rows[0]["inliers"] >= 100
+    g = poses[1].double().numpy()
+    assert rotation_deg(g, truth) < 0.3
+    assert direction_deg(g, truth) < 3.0
+    # metric through the depth given: the true depth gives the true length
+    assert np.linalg.norm(g[:3, 3]) == pytest.approx(np.linalg.norm(truth[:3, 3]), rel=0.05)
+    assert torch.equal(poses[0], torch.eye(4))
+
+
+def test_unreliable_pairs_keep_the_network_poses():
+    flat = torch.full((3, 3, 120, 160), 128.0)
+    network = torch.eye(4).repeat(3, 1, 1)
+    network[1, 0, 3], network[2, 2, 3] = 0.2, -0.4
+    poses, rows = five_point_poses(flat, torch.tensor([100.0, 100.0, 80.0, 60.0]), torch.ones(120, 160), network)
+    assert [r["used"] for r in rows] == [False, False]
+    assert torch.equal(poses, network)
+    with pytest.raises(ValueError, match="depth"):
+        five_point_poses(flat, torch.tensor([100.0, 100.0, 80.0, 60.0]), torch.ones(60, 80), network)
+
+
+def test_clip_helper_works_in_the_networks_unit(room_pair):
+    images, depth, truth = room_pair
+    poses, rows = five_point_clip(images[None], torch.tensor([K]), depth[None] * 10.0,
+                                  torch.eye(4).repeat(1, 2, 1, 1), depth_scale=10.0)
+    assert rows[0][0]["used"]
+    # in the networks' unit (metres x 10): ten times the true length
+    assert float(poses[0, 1, :3, 3].norm()) == pytest.approx(10 * np.linalg.norm(truth[:3, 3]), rel=0.05)
+
+
+def test_predict_takes_the_five_point_pose(room_pair):
+    images, _, truth = room_pair
+    torch.manual_seed(0)
+    model = DeepV2cD(ModelConfig.preset("cpu-indoor")).eval()  # random weights: its own poses are noise
+    pred = model.predict(images, K, iterations=1, refine_poses=False)
+    assert pred.five_point is not None and pred.five_point[0][0]["used"] and pred.five_point[0][0]["frame"] == 1
+    g = pred.poses[0].double().numpy()
+    rel = g[1] @ np.linalg.inv(g[0])
+    assert rotation_deg(rel, truth) < 0.3 and direction_deg(rel, truth) < 3.0
+    # keyframe last: the rows name frames in the caller's order
+    flipped = model.predict(images.flip(0), K, iterations=1, keyframe=1, refine_poses=False)
+    assert flipped.five_point[0][0]["frame"] == 0
+    network = model.predict(images, K, iterations=1, refine_poses=False, pose_source="network")
+    assert network.five_point is None
+    assert rotation_deg(network.poses[0, 1].double().numpy(), truth) > 1.0  # what the fallback would give
+    with pytest.raises(ValueError, match="pose_source"):
+        model.predict(images, K, iterations=1, pose_source="sift")
+
+
+def test_missing_opencv_names_the_way_out(monkeypatch, room_pair):
+    images, depth, _ = room_pair
+    monkeypatch.setitem(sys.modules, "cv2", None)
+    with pytest.raises(ImportError, match="pose_source='network'"):
+        five_point_clip(images[None], torch.tensor([K]), depth[None], torch.eye(4).repeat(1, 2, 1, 1))
+
+
+def test_parallax_example_in_the_docstring_is_the_closed_form():
+    # the doctest's pair: 1 m sideways, a point 2 m ahead: rays meet at atan(1 / 2)
+    z, a = triangulate_keyframe_depth(np.array([[60.0, 50.0]]), np.array([[10.0, 50.0]]),
+                                      np.array([[1, 0, 0, -1.0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+                                      (100.0, 100.0, 60.0, 50.0))
+    assert z[0] == pytest.approx(2.0) and a[0] == pytest.approx(math.degrees(math.atan(0.5)))
+
+
+def test_sampson_error_of_a_rectified_pair_is_half_the_vertical_offset_over_root_two():
+    # a sideways baseline: the epipolar lines are the image rows, so a match dv rows off lies
+    # dv / sqrt(2) from the nearest exact pair (both points move by dv / 2)
+    pose = np.eye(4)
+    pose[0, 3] = -0.3
+    p0 = np.array([[100.0, 80.0], [50.0, 120.0], [200.0, 30.0]])
+    p1 = p0 + np.array([[-12.0, 0.0], [-30.0, 1.5], [-5.0, -4.0]])
+    np.testing.assert_allclose(sampson_error(p0, p1, pose, K), [0.0, 1.5 / math.sqrt(2), 4.0 / math.sqrt(2)],
+                               atol=1e-9)
+    assert np.isnan(sampson_error(p0, p1, np.eye(4), K)).all()  # no baseline, no epipolar geometry
+
+
+def test_refined_poses_that_leave_the_matches_revert_to_the_five_point_pose():
+    rng = np.random.default_rng(2)
+    truth = _pose((0.01, 0.05, 0.0), (0.4, 0.0, 0.1))
+    points = np.c_[rng.uniform(-2, 2, 80), rng.uniform(-1, 1, 80), rng.uniform(3, 8, 80)]
+    p0, _ = _project(points, np.eye(4))
+    p1, _ = _project(points, truth)
+    matches = Matches(p0, p1, np.array(K), 0.0)
+    start = torch.eye(4, dtype=torch.float64).repeat(1, 3, 1, 1)
+    start[0, 1] = start[0, 2] = torch.from_numpy(truth)
+    refined = start.clone()
+    refined[0, 2] = torch.from_numpy(_pose((0.01 + math.radians(3), 0.05, 0.0), (0.4, 0.0, 0.1)))  # tilted 3 deg
+    refined[0, 1, :3, 3] *= 2.0  # the same geometry, another length: consistent
+    rows = [[{"frame": 1, "used": True, "matches": matches}, {"frame": 2, "used": True, "matches": matches},
+             {"frame": 0, "used": False}]]
+    out = keep_consistent(refined, start, rows)
+    assert [r["refined"] for r in rows[0]] == [True, False, None]
+    assert torch.equal(out[0, 1], refined[0, 1]) and torch.equal(out[0, 2], start[0, 2])
+
+
+def test_a_camera_that_hardly_moves_keeps_the_network_pose():
+    # 3 cm sideways: every inlier moves by under 2 pixels, so poses far from the truth fit
+    # the matches as well, and the five-point pose must not replace the network's
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    nudge = _pose((0.0, 0.0005, 0.0), (0.03, 0.0, 0.0))
+    key, depth = render(np.eye(4), textures)
+    other, _ = render(nudge, textures)
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    network = torch.eye(4).repeat(2, 1, 1)
+    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    assert rows[0]["inliers"] >= 100 and rows[0]["flow_px"] < 2.0
+    assert not rows[0]["used"] and torch.equal(poses, network)

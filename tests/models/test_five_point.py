@@ -246,3 +246,37 @@ def test_a_camera_that_hardly_moves_keeps_the_network_pose():
     poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
     assert rows[0]["inliers"] >= 100 and rows[0]["flow_px"] < 2.0
     assert not rows[0]["used"] and torch.equal(poses, network)
+
+
+def test_inlier_flow_takes_the_rotation_out():
+    from deepv2cd.eval.classical import FivePointPose
+    from deepv2cd.models.five_point import inlier_flow
+
+    rng = np.random.default_rng(4)
+    points = np.c_[rng.uniform(-2, 2, 40), rng.uniform(-1, 1, 40), rng.uniform(3, 8, 40)]
+    turn = _pose((0.0, 0.08, 0.0), (0.0, 0.0, 0.0))  # a pure turn: no translation flow at all
+    p0, _ = _project(points, np.eye(4))
+    p1, _ = _project(points, turn)
+    observed, moved = inlier_flow(FivePointPose(turn, 40, 40, p0, p1), K)
+    assert observed == pytest.approx(np.median(np.linalg.norm(p1 - p0, axis=1))) and observed > 15.0
+    assert moved == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_turn_that_explains_a_small_motion_is_not_used(monkeypatch):
+    # the degenerate solution of a camera that hardly moves: the points move by 3 pixels, the pose
+    # turns by 3 degrees and translates to cancel it (well supported by inliers all the same)
+    from deepv2cd.eval.classical import FivePointPose
+    from deepv2cd.models import five_point
+
+    rng = np.random.default_rng(5)
+    p0 = np.c_[rng.uniform(20, 300, 300), rng.uniform(20, 220, 300)]
+    p1 = p0 + [2.7, 1.3]
+    wrong = _pose((0.0, math.radians(3), 0.0), (0.0, 0.0, 0.0))
+    wrong[:3, 3] = [1.0, 0.0, 0.0]
+    monkeypatch.setattr(five_point, "five_point_pose", lambda *a, **k: FivePointPose(wrong, 320, 300, p0, p1))
+    network = torch.eye(4).repeat(2, 1, 1)
+    poses, rows = five_point.five_point_poses(torch.zeros(2, 3, 240, 320), torch.tensor(K), torch.ones(240, 320),
+                                              network)
+    assert rows[0]["flow_px"] > five_point.MIN_FLOW_PX  # moves enough: the rotation check rejects it
+    assert rows[0]["translation_flow_px"] > five_point.MAX_FLOW_GAIN * rows[0]["flow_px"] + five_point.MIN_FLOW_PX
+    assert not rows[0]["used"] and torch.equal(poses, network)

@@ -9,7 +9,7 @@ the triangulated depth at those pixels (its median) is the translation's length 
 
 Each neighbour keeps the motion network's pose where the five-point pose is not reliable
 (:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches) or its
-inliers hardly move (:data:`MIN_FLOW_PX`), so blurred, textureless or mostly moving frames and a
+inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`), so blurred, textureless or mostly moving frames and a
 camera that hardly moves fall back to the network. After the photometric refinement, a refined
 pose that no longer fits the five-point inliers gets the five-point pose back (:func:`keep_consistent`).
 
@@ -36,6 +36,12 @@ REFINED_FLOOR_PX = 0.5
 # 1-pixel threshold): below, poses far from the truth fit them as well (a car creeping in traffic:
 # 380 inliers at 0.9 pixels gave a pose 2.9 degrees off), and the network's poses are kept.
 MIN_FLOW_PX = 2.0
+
+# Nor may the five-point rotation, taken out, leave the inliers moving much more than they do: a
+# large turn cancelled by a large translation that explains a small motion is the degenerate
+# solution of a camera that hardly moves (translation flow 7-19 px against 0.5-1.2 px observed, on
+# the real traffic drive), where true poses leave about as much or less.
+MAX_FLOW_GAIN = 3.0
 
 # Matches whose two rays meet at less than this angle fix no depth (a pure rotation has none).
 MIN_PARALLAX_DEG = 0.5
@@ -115,6 +121,16 @@ def metric_scale(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K, 
     return float(np.median(d[ok] / z[ok]))
 
 
+def inlier_flow(ref, K) -> tuple[float, float]:
+    """Median displacement in pixels of a five-point pose's inliers, as observed and with its
+    rotation taken out (each keyframe point moved by the rotation's homography ``K R K^-1`` first)."""
+    Km = _camera_matrix(K)
+    observed = np.linalg.norm(ref.points1 - ref.points0, axis=1)
+    turned = np.c_[ref.points0, np.ones(len(ref.points0))] @ (Km @ ref.pose[:3, :3] @ np.linalg.inv(Km)).T
+    moved = np.linalg.norm(ref.points1 - turned[:, :2] / turned[:, 2:], axis=1)
+    return float(np.median(observed)), float(np.median(moved))
+
+
 def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torch.Tensor,
                      network_poses: torch.Tensor, keyframe: int = 0) -> tuple[torch.Tensor, list[dict]]:
     """Each neighbour's pose relative to the keyframe from five-point RANSAC, scaled by ``depth``.
@@ -131,8 +147,10 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
     Returns:
         ``(poses [N, 4, 4], rows)``: poses relative to the keyframe (identity there), in
         ``network_poses``' dtype, and one row per neighbour: ``frame``, ``used`` (the five-point
-        pose taken), ``inliers``, ``inlier_ratio``, ``flow_px`` (the inliers' median displacement;
-        under :data:`MIN_FLOW_PX` the pose is not used) and ``scale`` (metres per unit of the
+        pose taken), ``inliers``, ``inlier_ratio``, ``flow_px`` and ``translation_flow_px`` (the
+        inliers' median displacement, and without the five-point rotation: :func:`inlier_flow`;
+        the pose is not used under :data:`MIN_FLOW_PX` or beyond :data:`MAX_FLOW_GAIN`) and
+        ``scale`` (metres per unit of the
         five-point translation; None where the network's length was kept or the pose not used);
         rows used also hold their inlier ``matches`` (:class:`Matches`, for :func:`keep_consistent`).
     """
@@ -151,11 +169,11 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
-        flow = float(np.median(np.linalg.norm(ref.points1 - ref.points0, axis=1))) if ref.inliers else 0.0
+        flow, moved = inlier_flow(ref, K) if ref.inliers else (0.0, 0.0)
         row = {"frame": j, "used": False, "inliers": ref.inliers, "inlier_ratio": round(ref.inlier_ratio, 3),
-               "flow_px": round(flow, 2), "scale": None}
+               "flow_px": round(flow, 2), "translation_flow_px": round(moved, 2), "scale": None}
         rows.append(row)
-        if not ref.reliable or flow < MIN_FLOW_PX:
+        if not ref.reliable or flow < MIN_FLOW_PX or moved > MAX_FLOW_GAIN * flow + MIN_FLOW_PX:
             continue
         scale = metric_scale(ref.points0, ref.points1, ref.pose, K, d)
         g = torch.from_numpy(ref.pose.copy())

@@ -19,7 +19,7 @@ the camera defeats it.
     python benchmarks/classical_reference.py [--driving weights/deepv2cd-driving]
         [--indoor weights/deepv2cd-indoor] [--refinement-scale 2] [--out PATH]
 
-Needs OpenCV (``pip install 'deepv2cd[classical]'``).
+Needs OpenCV (``pip install opencv-python-headless``).
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import cv2  # noqa: F401
     except ImportError:
-        print("skipped: needs OpenCV (pip install 'deepv2cd[classical]')")
+        print("skipped: needs OpenCV (pip install opencv-python-headless)")
         return 0
     if not CLIPS.is_dir():
         print(f"skipped: the real clips are not at {CLIPS}")

@@ -37,7 +37,7 @@ def _cv2():
     try:
         import cv2
     except ImportError:
-        raise SystemExit("stereo_rig.py needs OpenCV: pip install 'deepv2cd[classical]'") from None
+        raise SystemExit("stereo_rig.py needs OpenCV: pip install opencv-python-headless") from None
     return cv2
 
 

@@ -201,7 +201,7 @@ def test_other_aspect_ratios_warn_and_crop_on_request(tmp_path):
 def test_a_distorting_lens_is_undistorted_as_opencv_does(tmp_path):
     """distortion.txt beside intrinsics.txt: every frame undistorted at its original size into the
     least-zoomed pinhole camera that sees the frame everywhere, then resized; as cv2.remap does."""
-    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install 'deepv2cd[classical]')")
+    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install opencv-python-headless)")
     from deepv2cd.data.folder import parse_distortion
     from deepv2cd.geometry.distortion import inner_intrinsics
 

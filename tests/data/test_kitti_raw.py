@@ -409,9 +409,14 @@ def test_eval_aligns_the_poses_on_the_larger_kitti_frames(kitti, tmp_path):
     config = dataclasses.replace(ModelConfig.preset("cpu"), height=64, width=192, frames=3, iterations=1,
                                  photometric_refinement=True, refinement_scale=3.0)
     DeepV2cD(config).save(tmp_path / "tiny")
-    for flag, size in (("--refine-poses", [192, 576]), ("--no-refine-poses", None)):
-        out = tmp_path / flag
+    # five-point poses match the frames as large as the drive's 375 rows allow (1280 / 192 = 6.7 x
+    # the network's size at most), the refinement aligns them at 3 x
+    for flag, source, size in (("--refine-poses", "network", [192, 576]), ("--no-refine-poses", "network", None),
+                               ("--no-refine-poses", "five-point", [375, 1125])):
+        out = tmp_path / f"{flag}{source}"
         assert main(["eval", "--checkpoint", str(tmp_path / "tiny"), "--data", "kitti-eigen", "--root",
-                     str(kitti.root), "--out", str(out), "--no-report", "--no-progress", "--limit", "1", flag]) == 0
+                     str(kitti.root), "--out", str(out), "--no-report", "--no-progress", "--limit", "1", flag,
+                     "--pose-source", source]) == 0
         protocol = json.loads((out / "metrics.json").read_text())["protocol"]
         assert protocol["alignment_size"] == size and protocol["size"] == [64, 192]
+        assert protocol["pose_source"] == source

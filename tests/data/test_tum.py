@@ -65,7 +65,7 @@ def test_sequence_reads_into_clips_with_the_known_motion_and_depth(tmp_path):
 def test_freiburg1_frames_and_depth_are_undistorted_as_opencv_does(tmp_path):
     """The published fr1 calibration's distortion: the frames as cv2.remap undistorts them into the
     least-zoomed pinhole camera that sees the frame everywhere; the depth by nearest neighbour."""
-    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install 'deepv2cd[classical]')")
+    cv2 = pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install opencv-python-headless)")
     from deepv2cd.data.tum import TUM_DISTORTION
     from deepv2cd.geometry.distortion import inner_intrinsics
 
@@ -243,9 +243,13 @@ def test_eval_aligns_the_poses_of_large_tum_frames_at_twice_the_network_size(tmp
     seq = tmp_path / "rgbd_dataset_freiburg2_fixture"
     write_tum_sequence(seq, frames=4, size=(96, 128))
     (seq / "intrinsics.txt").write_text("104 104 63.5 47.5\n")  # a pinhole camera: every pixel kept
-    for flag, size in (("--refine-poses", [64, 128]), ("--no-refine-poses", [32, 64])):
-        out = tmp_path / flag
+    # five-point poses read the frames as large as they allow in the network's 2:1 aspect, where
+    # they are matched
+    for flag, source, size in (("--refine-poses", "network", [64, 128]), ("--no-refine-poses", "network", [32, 64]),
+                               ("--no-refine-poses", "five-point", [64, 128])):
+        out = tmp_path / f"{flag}{source}"
         assert main(["eval", "--checkpoint", str(weights), "--data", "tum-rgbd", "--root", str(seq), "--limit", "1",
-                     "--out", str(out), "--no-report", "--no-progress", "--no-trajectory", flag]) == 0
+                     "--out", str(out), "--no-report", "--no-progress", "--no-trajectory", flag,
+                     "--pose-source", source]) == 0
         metrics = json.loads((out / "metrics.json").read_text())
         assert metrics["protocol"]["size"] == size and metrics["calibration"]["pixels"] == 96 * 128 - 16

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("cv2", reason="classical poses need OpenCV (pip install 'deepv2cd[classical]')")
+pytest.importorskip("cv2", reason="classical poses need OpenCV (pip install opencv-python-headless)")
 
 from deepv2cd.data.registry import DataRequest, build_dataset  # noqa: E402
 from deepv2cd.eval.classical import (  # noqa: E402

@@ -11,7 +11,7 @@ D_FR1 = (0.2624, -0.9531, -0.0054, 0.0026, 1.1633)  # TUM RGB-D's published Frei
 
 
 def _cv2():
-    return pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install 'deepv2cd[classical]')")
+    return pytest.importorskip("cv2", reason="the OpenCV reference needs opencv (pip install opencv-python-headless)")
 
 
 def _maps(size, K, dist):

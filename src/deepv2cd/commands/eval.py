@@ -161,37 +161,52 @@ def _trajectories(model, dataset, out: Path, args) -> None:
 
 def refinement_read_size(args, model, dataset) -> tuple[int, int]:
     """The size to read the clips at: the network's, or for TUM RGB-D sequences with the pose
-    refinement on up to ``config.refinement_scale`` times it (never above the frames' own), where
-    ``predict`` then aligns the poses, as ``deepv2cd predict`` does on real video; the networks see
-    their own size either way and the depth is scored at the native size. Other loaders stay at the
-    network's size: the real KITTI stages trained on that loader's frames at that size."""
+    refinement or five-point poses on up to :func:`match_scale` times it (never above the frames'
+    own), where ``predict`` then matches and aligns the poses, as ``deepv2cd predict`` does on real
+    video; the networks see their own size either way and the depth is scored at the native size.
+    Other loaders stay at the network's size: the real KITTI stages trained on that loader's frames
+    at that size."""
     from ..models.refinement import refinement_size
-    from ..predict import pose_refinement_used
 
     cfg = model.config
     net = (int(cfg.height), int(cfg.width))
-    if (args.data != "tum-rgbd" or args.known_poses or len(dataset) == 0
-            or not pose_refinement_used(model, args.refine_poses)):
+    scale = match_scale(args, model)
+    if args.data != "tum-rgbd" or args.known_poses or len(dataset) == 0 or scale is None:
         return net
     native = tuple(dataset[0].meta["native_size"])
-    return refinement_size(native, net, float(cfg.refinement_scale))
+    return refinement_size(native, net, scale)
+
+
+def match_scale(args, model) -> float | None:
+    """How many times the network's size the poses want the frames at: ``config.refinement_scale``
+    with the refinement on, and as large as ``MATCH_LONG_SIDE`` allows with five-point poses (which
+    match them there; the refinement still aligns at up to ``refinement_scale``); None: neither."""
+    from ..predict import pose_refinement_used
+    from .predict import MATCH_LONG_SIDE, pose_source_used
+
+    cfg = model.config
+    scales = []
+    if pose_refinement_used(model, args.refine_poses):
+        scales.append(float(cfg.refinement_scale))
+    if not args.known_poses and pose_source_used(model, args.pose_source) == "five-point":
+        scales.append(MATCH_LONG_SIDE / max(int(cfg.height), int(cfg.width)))
+    return max(scales) if scales else None
 
 
 KITTI_DATA = ("kitti-eigen", "kitti-eigen-improved", "kitti-raw")
 
 
 def alignment_options(args, model, options: dict) -> dict:
-    """For the KITTI loaders with the pose refinement on: ``alignment_scale`` (``config.refinement_scale``)
-    so that each clip also carries its frames at up to that many times the network's size, where the
-    poses are then aligned (the networks keep the loader's frames, on which the real stages trained).
+    """For the KITTI loaders with the pose refinement or five-point poses on: ``alignment_scale``
+    (:func:`match_scale`) so that each clip also carries its frames at up to that many times the
+    network's size, where the poses are then matched and aligned (the networks keep the loader's
+    frames, on which the real stages trained).
     On 32 SynthDrive test clips, aligning on 3x renders instead of the network's input brings the
     rotation error from 0.081 to 0.030 degrees and the translation direction (median) from 0.56 to 0.25."""
-    from ..predict import pose_refinement_used
-
-    if (args.data not in KITTI_DATA or args.known_poses or "alignment_scale" in options
-            or not pose_refinement_used(model, args.refine_poses)):
+    scale = match_scale(args, model)
+    if args.data not in KITTI_DATA or args.known_poses or "alignment_scale" in options or scale is None:
         return options
-    return {**options, "alignment_scale": float(model.config.refinement_scale)}
+    return {**options, "alignment_scale": scale}
 
 
 def parse_data_options(items: list[str]) -> dict:

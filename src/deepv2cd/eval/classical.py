@@ -14,7 +14,7 @@ worse than identity poses there) and on blurred or textureless frames (few inlie
 therefore carries its inlier count and ratio, and :attr:`FivePointPose.reliable` keeps only
 well-supported ones.
 
-Needs OpenCV (``pip install 'deepv2cd[classical]'``).
+Needs OpenCV (``pip install opencv-python-headless``).
 
 Example:
     >>> ref = five_point_pose(key_rgb, other_rgb, K)          # doctest: +SKIP
@@ -42,7 +42,7 @@ def _need_cv2():
     try:
         import cv2
     except ImportError:
-        raise ImportError("classical poses need OpenCV: pip install 'deepv2cd[classical]'") from None
+        raise ImportError("classical poses need OpenCV: pip install opencv-python-headless") from None
     return cv2
 
 

@@ -369,7 +369,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")
     takes_precision = "precision" in options
     refining = not known_poses and pose_refinement_used(model, refine_poses)
-    takes_alignment = "alignment_images" in takes and refining
+    takes_alignment = "alignment_images" in takes and (refining or pose_source == "five-point")
     if takes_precision:
         device_type = next(model.parameters()).device if hasattr(model, "parameters") else torch.device(device)
         options["precision"] = precision = resolve_precision(precision, device_type)

@@ -153,6 +153,10 @@ def test_window_turn_is_the_largest_turn_between_consecutive_frames():
     wild = calm + [{"name": "c", "stats": {"turn_deg": TURN_WARNING_DEG + 5}}]
     message = turn_warning(wild)
     assert message.startswith("1 of 3 keyframe(s) (c)") and f"{TURN_WARNING_DEG + 5:.0f} degrees" in message
+    # a turn the five-point poses gave every neighbour of the window is theirs, not the networks'
+    posed = {"name": "c", "window": [4, 5, 6], "stats": {"turn_deg": TURN_WARNING_DEG + 5, "five_point_frames": 2}}
+    assert turn_warning(calm + [posed]) is None
+    assert turn_warning(calm + [{**posed, "stats": {**posed["stats"], "five_point_frames": 1}}]) is not None
 
 
 def test_plan_windows():

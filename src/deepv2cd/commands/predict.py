@@ -223,8 +223,13 @@ def parallax_warning(keyframes: list[dict], size: tuple[int, int], cfg) -> str |
 
 def turn_warning(keyframes: list[dict]) -> str | None:
     """A warning naming the keyframes whose window turns by more than :data:`TURN_WARNING_DEG` from one
-    frame to the next (predicted poses only: known poses are what they are)."""
-    wide = [k for k in keyframes if k.get("stats", {}).get("turn_deg", 0.0) > TURN_WARNING_DEG]
+    frame to the next (predicted poses only: known poses are what they are), unless every neighbour
+    of the window was posed by the five-point poses (``stats.five_point_frames``), which track it."""
+    def networks(k: dict) -> bool:
+        posed = k.get("stats", {}).get("five_point_frames")
+        return posed is None or posed < len(k.get("window", [])) - 1
+
+    wide = [k for k in keyframes if k.get("stats", {}).get("turn_deg", 0.0) > TURN_WARNING_DEG and networks(k)]
     if not wide:
         return None
     names = ", ".join(str(k["name"]) for k in wide[:5]) + (f" and {len(wide) - 5} more" if len(wide) > 5 else "")

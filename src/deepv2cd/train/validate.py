@@ -25,7 +25,9 @@ def validate(model, dataset, batch_size: int = 4, precision: str = "fp32") -> di
     for start in range(0, len(dataset), batch_size):
         batch = collate([dataset[i] for i in range(start, min(start + batch_size, len(dataset)))])
         dev = next(model.parameters()).device
-        pred = model.predict(batch.images.to(dev), batch.intrinsics.to(dev), precision=precision)
+        # the networks' own poses: validation follows what training changes (and stays comparable)
+        pred = model.predict(batch.images.to(dev), batch.intrinsics.to(dev), precision=precision,
+                             pose_source="network")
         preds.append(pred.depth.cpu())
         entropies.append(pred.entropy.cpu())
         sigmas.append(None if pred.sigma is None else pred.sigma.cpu())

@@ -76,5 +76,5 @@ def test_bad_inputs_are_named(drive_clips):
 
 def test_missing_opencv_is_one_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "cv2", None)
-    with pytest.raises(ImportError, match=r"deepv2cd\[classical\]"):
+    with pytest.raises(ImportError, match="pip install opencv-python-headless"):
         five_point_pose(np.zeros((8, 8), np.uint8), np.zeros((8, 8), np.uint8), [4.0, 4.0, 4.0, 4.0])

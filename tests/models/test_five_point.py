@@ -280,3 +280,33 @@ def test_a_turn_that_explains_a_small_motion_is_not_used(monkeypatch):
     assert rows[0]["flow_px"] > five_point.MIN_FLOW_PX  # moves enough: the rotation check rejects it
     assert rows[0]["translation_flow_px"] > five_point.MAX_FLOW_GAIN * rows[0]["flow_px"] + five_point.MIN_FLOW_PX
     assert not rows[0]["used"] and torch.equal(poses, network)
+
+
+def test_predict_command_matches_the_frames_read_again(tmp_path, room_pair):
+    # the command reads the frames at the network's size for the maps and once more at their own
+    # size for the five-point matching; the trajectory then holds the five-point pose
+    import json
+
+    from PIL import Image
+
+    from deepv2cd.cli import main
+    from deepv2cd.io import read_poses_kitti
+
+    images, _, truth = room_pair
+    folder = tmp_path / "pair"
+    folder.mkdir()
+    for i, frame in enumerate(images):
+        Image.fromarray(frame.permute(1, 2, 0).round().clamp(0, 255).byte().numpy()).save(folder / f"{i}.png")
+    (folder / "intrinsics.txt").write_text(" ".join(str(v) for v in K))
+    torch.manual_seed(0)
+    config = ModelConfig.preset("cpu-indoor").replace(iterations=1, photometric_refinement=False)
+    DeepV2cD(config).save(tmp_path / "tiny")
+    out = tmp_path / "out"
+    assert main(["predict", "--checkpoint", str(tmp_path / "tiny"), "--input", str(folder), "--out", str(out),
+                 "--no-progress", "--device", "cpu"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["input"]["size"] == [96, 128] and summary["options"]["match_size"] == [240, 320]
+    assert summary["keyframes"][0]["stats"]["five_point_frames"] == 1
+    g = read_poses_kitti(out / "trajectory_kitti.txt").numpy()  # world-to-camera, the first frame the world
+    rel = g[1] @ np.linalg.inv(g[0])
+    assert rotation_deg(rel, truth) < 0.3 and direction_deg(rel, truth) < 3.0

@@ -9,9 +9,10 @@ the triangulated depth at those pixels (its median) is the translation's length 
 
 Each neighbour keeps the motion network's pose where the five-point pose is not reliable
 (:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches) or its
-inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`), so blurred, textureless or mostly moving frames and a
-camera that hardly moves fall back to the network. After the photometric refinement, a refined
-pose that no longer fits the five-point inliers gets the five-point pose back (:func:`keep_consistent`).
+inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`): blurred, textureless or mostly
+moving frames and a camera that hardly moves fall back to the network. After the photometric
+refinement, a refined pose that no longer fits the five-point inliers gets the five-point pose
+back (:func:`keep_consistent`).
 
 Needs OpenCV (``opencv-python-headless``, a dependency of the package).
 """
@@ -150,9 +151,9 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         pose taken), ``inliers``, ``inlier_ratio``, ``flow_px`` and ``translation_flow_px`` (the
         inliers' median displacement, and without the five-point rotation: :func:`inlier_flow`;
         the pose is not used under :data:`MIN_FLOW_PX` or beyond :data:`MAX_FLOW_GAIN`) and
-        ``scale`` (metres per unit of the
-        five-point translation; None where the network's length was kept or the pose not used);
-        rows used also hold their inlier ``matches`` (:class:`Matches`, for :func:`keep_consistent`).
+        ``scale`` (metres per unit of the five-point translation; None where the network's length
+        was kept or the pose not used); rows used also hold their inlier ``matches``
+        (:class:`Matches`, for :func:`keep_consistent`).
     """
     n = images.shape[0]
     if images.dim() != 4 or images.shape[1] != 3:

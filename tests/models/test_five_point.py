@@ -97,7 +97,7 @@ PLANES = (  # (normal n, offset d: n.x = d, in-plane axes u, v) of a room seen f
 )
 
 
-def render(pose, textures, k=K, size=(240, 320)):
+def render(pose, textures, k=K, size=(240, 320), texels_per_m=30.0):
     """Image and depth of the room of :data:`PLANES` seen by the camera ``pose`` (world to camera)."""
     H, W = size
     v, u = np.mgrid[0:H, 0:W].astype(float)
@@ -114,8 +114,8 @@ def render(pose, textures, k=K, size=(240, 320)):
             s = (d - centre @ n) / denom
         hit = (s > 0) & (s < best)
         x = centre + np.where(hit, s, 0.0)[..., None] * dirs
-        tu = np.mod((x[hit] @ a) * 30.0, tex.shape[1] - 2)  # 30 texels a metre, sampled bilinearly
-        tv = np.mod((x[hit] @ b) * 30.0, tex.shape[0] - 2)
+        tu = np.mod((x[hit] @ a) * texels_per_m, tex.shape[1] - 2)  # sampled bilinearly
+        tv = np.mod((x[hit] @ b) * texels_per_m, tex.shape[0] - 2)
         iu, iv = tu.astype(int), tv.astype(int)
         fu, fv = tu - iu, tv - iv
         image[hit] = ((1 - fv) * ((1 - fu) * tex[iv, iu] + fu * tex[iv, iu + 1])
@@ -310,3 +310,20 @@ def test_predict_command_matches_the_frames_read_again(tmp_path, room_pair):
     g = read_poses_kitti(out / "trajectory_kitti.txt").numpy()  # world-to-camera, the first frame the world
     rel = g[1] @ np.linalg.inv(g[0])
     assert rotation_deg(rel, truth) < 0.3 and direction_deg(rel, truth) < 3.0
+
+
+def test_inliers_far_away_count_in_front_of_the_cameras():
+    # a 4 cm step seen through a long lens: the walls lie 70-180 baselines away, where OpenCV's
+    # cheirality check drops points beyond 50 by default; the good matches must still count
+    from deepv2cd.eval.classical import five_point_pose
+
+    rng = np.random.default_rng(6)
+    textures = [_texture(rng) for _ in PLANES]
+    lens = (700.0, 700.0, 159.5, 119.5)
+    step = _pose((0.0, 0.002, 0.0), (0.04, 0.0, 0.0))
+    key, _ = render(np.eye(4), textures, k=lens, texels_per_m=120.0)
+    other, _ = render(step, textures, k=lens, texels_per_m=120.0)
+    ref = five_point_pose(key, other, lens)
+    # (OpenCV's default keeps 5 of the 1072 matches here; RANSAC's 1-pixel threshold about half
+    # of them at 4 pixels of motion)
+    assert ref.matches >= 150 and ref.inliers >= max(100, 0.4 * ref.matches)

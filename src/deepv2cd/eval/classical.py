@@ -32,10 +32,12 @@ import torch
 from ..geometry import intrinsics_matrix, rotation_angle
 
 # A pair is trusted with at least this many RANSAC inliers making up at least this share of the
-# ratio-test matches: on the demo clips the KITTI pairs have 290-530 inliers at 75-85 %, the blurred
-# ScanNet ones 15-37 at 25-60 %, where the solution changes from one RANSAC seed to the next.
+# ratio-test matches: on the demo clips the KITTI pairs have 300-620 inliers at 84-90 %, the blurred
+# ScanNet ones 0-34 at 0-55 %, where the solution changes from one RANSAC seed to the next.
 MIN_INLIERS = 100
 MIN_INLIER_RATIO = 0.5
+# Triangulated inliers further than this many baselines count as in front (at infinity).
+CHEIRALITY_DISTANCE = 1e6
 
 
 def _need_cv2():
@@ -147,7 +149,9 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
         if E is None or E.shape[0] < 3:
             return FivePointPose(None, len(good), 0)
         E = E[:3]
-    inliers, R, t, mask = cv2.recoverPose(E, p0, p1, Km, mask=mask)
+    # the cheirality check counts the inliers in front of both cameras; OpenCV's default also drops
+    # those further than 50 baselines (a long lens, or a short step of a car: most of the scene)
+    inliers, R, t, mask, _ = cv2.recoverPose(E, p0, p1, Km, distanceThresh=CHEIRALITY_DISTANCE, mask=mask)
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
     keep = mask.ravel() > 0

@@ -687,7 +687,8 @@ def test_predict_with_a_pose_file_keeps_its_trajectory(tmp_path, fake_checkpoint
     cases = [(["--poses", str(tmp_path / "short.txt")], "8 poses for the 12 frames"),
              (["--poses", str(tmp_path / "cols.txt")], "expected 12 numbers a line"),
              (["--poses", str(tmp_path / "none.txt")], "no such file"),
-             (["--poses", str(tmp_path / "poses.txt"), "--refine-poses"], "--refine-poses and --global do not apply")]
+             (["--poses", str(tmp_path / "poses.txt"), "--refine-poses"], "--global and --pose-source do not apply"),
+             (["--poses", str(tmp_path / "poses.txt"), "--pose-source", "network"], "--pose-source do not apply")]
     for extra, message in cases:
         capsys.readouterr()
         bad = tmp_path / "bad"

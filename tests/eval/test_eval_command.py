@@ -133,7 +133,10 @@ def test_eval_with_known_poses(checkpoint, tmp_path, capsys):
     assert "poses given: ground truth" in capsys.readouterr().out
     err = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--out",
                                    str(tmp_path / "x"), "--known-poses", "--refine-poses"])
-    assert "--refine-poses does not apply" in err
+    assert "--refine-poses and --pose-source do not apply" in err
+    err = _one_line_error(capsys, ["eval", "--checkpoint", str(checkpoint), "--data", "synthdrive", "--out",
+                                   str(tmp_path / "x"), "--known-poses", "--pose-source", "five-point"])
+    assert "--pose-source do not apply" in err
 
 
 def test_eval_frames_sets_the_clip_length(checkpoint, tmp_path, capsys):

@@ -246,8 +246,8 @@ def run(args) -> int:
             raise ValueError(f"--data-option {key}=...: set by eval itself{hint}")
     if args.samples < 0:
         raise ValueError(f"--samples: expected 0 or more, got {args.samples}")
-    if args.known_poses and args.refine_poses:
-        raise ValueError("--known-poses: the poses are given; --refine-poses does not apply")
+    if args.known_poses and (args.refine_poses or args.pose_source is not None):
+        raise ValueError("--known-poses: the poses are given; --refine-poses and --pose-source do not apply")
     stem = checkpoint_stem(args.checkpoint)
     out = args.out or f"eval_{args.data}"
     _check_out_dir(out, args.overwrite)

@@ -367,8 +367,8 @@ def run(args) -> int:
         raise ValueError(f"--frames: a window needs at least 2 frames, got {args.frames}")
     if not 0.0 <= args.keep <= 100.0:
         raise ValueError(f"--keep: expected a percentage in [0, 100], got {args.keep}")
-    if args.poses is not None and (args.refine_poses or args.global_mode):
-        raise ValueError("--poses: the poses are given; --refine-poses and --global do not apply")
+    if args.poses is not None and (args.refine_poses or args.global_mode or args.pose_source is not None):
+        raise ValueError("--poses: the poses are given; --refine-poses, --global and --pose-source do not apply")
     checkpoint = resolve_model(args.model, args.checkpoint)
     check_out(args.out, args.overwrite)
     device = pick_device(args.device)

@@ -412,7 +412,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "five_point_share": round(sum(five_point) / len(five_point), 4) if five_point else None,
         "frames": frames,
         "size": list(size) if size else None,
-        "alignment_size": alignment_size,  # where the poses were aligned, when the loader gave larger frames
+        "alignment_size": alignment_size,  # the loader's larger frames, where the poses were matched / aligned
         "refinement_scale": getattr(model.config, "refinement_scale", None) if refining else None,
         "undistorted": None if undistorted <= {None} else (undistorted - {None}) == {True},
         "limit": limit,

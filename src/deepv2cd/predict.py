@@ -373,6 +373,15 @@ def pose_refinement_used(model, refine_poses: bool | None = None) -> bool:
     return bool(getattr(getattr(model, "config", None), "photometric_refinement", False))
 
 
+def pose_source_used(model, asked: str | None = None) -> str | None:
+    """Where ``predict`` takes the poses from: ``asked`` if given, else the default of
+    ``model.predict`` (``"five-point"`` for :class:`~deepv2cd.DeepV2cD`; None: it has no such choice)."""
+    if asked is not None:
+        return asked
+    param = inspect.signature(model.predict).parameters.get("pose_source")
+    return None if param is None else param.default
+
+
 def pose_refinement_label(model, refine_poses: bool | None = None) -> str:
     """``"none"``, ``"photometric"`` or ``"photometric, sigma-weighted"``: what ``predict`` runs."""
     if not pose_refinement_used(model, refine_poses):

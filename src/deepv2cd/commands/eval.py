@@ -181,15 +181,15 @@ def match_scale(args, model) -> float | None:
     """How many times the network's size the poses want the frames at: ``config.refinement_scale``
     with the refinement on, and as large as ``MATCH_LONG_SIDE`` allows with five-point poses (which
     match them there; the refinement still aligns at up to ``refinement_scale``); None: neither."""
-    from ..predict import pose_refinement_used
-    from .predict import MATCH_LONG_SIDE, pose_source_used
+    from ..predict import pose_refinement_used, pose_source_used
+    from .predict import five_point_match_scale
 
     cfg = model.config
     scales = []
     if pose_refinement_used(model, args.refine_poses):
         scales.append(float(cfg.refinement_scale))
     if not args.known_poses and pose_source_used(model, args.pose_source) == "five-point":
-        scales.append(MATCH_LONG_SIDE / max(int(cfg.height), int(cfg.width)))
+        scales.append(five_point_match_scale(cfg))
     return max(scales) if scales else None
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import sys
@@ -127,14 +126,6 @@ def add_pose_source_argument(p: argparse.ArgumentParser) -> None:
                         "their poses (scaled by the predicted depth) replace the motion network's before the "
                         "refinement: wide baselines, photos, stereo pairs; network: the motion network's "
                         "alone (default: five-point)")
-
-
-def pose_source_used(model, asked: str | None) -> str | None:
-    """``--pose-source`` if given, else the default of ``model.predict`` (None: it has no such choice)."""
-    if asked is not None:
-        return asked
-    param = inspect.signature(model.predict).parameters.get("pose_source")
-    return None if param is None else param.default
 
 
 def with_refinement_scale(model, scale: float | None):
@@ -289,6 +280,11 @@ def load_input(args, size: tuple[int, int], quiet: bool = False):
 MATCH_LONG_SIDE = 1280
 
 
+def five_point_match_scale(cfg) -> float:
+    """How many times the network's size the five-point poses want the frames at (:data:`MATCH_LONG_SIDE`)."""
+    return MATCH_LONG_SIDE / max(int(cfg.height), int(cfg.width))
+
+
 def read_size(args, cfg, refine: bool, five_point: bool = False) -> tuple[int, int]:
     """The size the frames are read at: the network's, or with the pose refinement up to
     ``config.refinement_scale`` times it (never above the frames' own), where ``predict`` aligns the
@@ -300,7 +296,7 @@ def read_size(args, cfg, refine: bool, five_point: bool = False) -> tuple[int, i
     net = (int(cfg.height), int(cfg.width))
     scale = float(getattr(cfg, "refinement_scale", 1.0)) if refine else 1.0
     if five_point:
-        scale = max(scale, MATCH_LONG_SIDE / max(net))
+        scale = max(scale, five_point_match_scale(cfg))
     if scale <= 1.0:
         return net
     with warnings.catch_warnings():  # the real read below warns about what matters
@@ -356,7 +352,7 @@ def model_summary(model, checkpoint: str, trained: bool) -> dict:
 def run(args) -> int:
     from ..io.page import write_index
     from ..models.precision import resolve_precision
-    from ..predict import plan_windows, pose_refinement_used, predict_sequence
+    from ..predict import plan_windows, pose_refinement_used, pose_source_used, predict_sequence
     from ..utils.atomic import atomic_directory, atomic_write_text
 
     for name in ("frames", "stride", "iterations", "every", "max_frames", "batch_size"):

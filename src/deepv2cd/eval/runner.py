@@ -359,11 +359,11 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         model.eval()
 
     from ..models.precision import resolve_precision
-    from ..predict import pose_refinement_label, pose_refinement_used, predict_options
+    from ..predict import pose_refinement_label, pose_refinement_used, pose_source_used, predict_options
 
     takes = inspect.signature(model.predict).parameters
-    if pose_source is None and "pose_source" in takes and not known_poses:
-        pose_source = takes["pose_source"].default
+    if not known_poses:
+        pose_source = pose_source_used(model, pose_source)
     options = predict_options(model, precision, refine_poses, None if known_poses else pose_source)
     if known_poses and "poses" not in takes:
         raise ValueError(f"known_poses: {type(model).__name__}.predict takes no known poses")

@@ -13,8 +13,11 @@ from deepv2cd.data.registry import DataRequest, build_dataset  # noqa: E402
 from deepv2cd.eval.classical import (  # noqa: E402
     direction_deg,
     five_point_pose,
+    pose_from_matches,
     reference_agreement,
     rotation_deg,
+    track_corners,
+    tracked_pose,
 )
 
 
@@ -25,10 +28,12 @@ def drive_clips():
     return [ds[i] for i in range(len(ds))]
 
 
-def test_five_point_pose_recovers_the_true_relative_pose(drive_clips):
+@pytest.mark.parametrize("solver", [five_point_pose, tracked_pose])
+def test_five_point_pose_recovers_the_true_relative_pose(drive_clips, solver):
     for clip in drive_clips:
         for j in (1, 2):
-            ref = five_point_pose(clip.images[0], clip.images[j], clip.intrinsics)
+            ref = solver(clip.images[0], clip.images[j], clip.intrinsics)
+            assert ref.matcher == ("sift" if solver is five_point_pose else "tracks")
             truth = (clip.poses[j] @ torch.linalg.inv(clip.poses[0])).double().numpy()
             assert ref.reliable, (ref.inliers, ref.matches)
             assert abs(np.linalg.norm(ref.pose[:3, 3]) - 1) < 1e-9
@@ -36,6 +41,29 @@ def test_five_point_pose_recovers_the_true_relative_pose(drive_clips):
             # the translation backwards
             assert rotation_deg(truth, ref.pose) < 0.35
             assert direction_deg(truth, ref.pose) < 6.0
+
+
+def test_tracked_corners_follow_a_known_shift():
+    import cv2
+
+    rng = np.random.default_rng(0)
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)), (0, 0), 2.0)
+    texture = 255 * (texture - texture.min()) / np.ptp(texture)
+    shift = np.array([3.25, -1.5])
+    moved = cv2.warpAffine(texture, np.float64([[1, 0, shift[0]], [0, 1, shift[1]]]), (320, 240),
+                           flags=cv2.INTER_CUBIC)
+    p0, p1 = track_corners(np.uint8(np.rint(texture)), np.uint8(np.rint(np.clip(moved, 0, 255))))
+    inside = (p0[:, 0] > 8) & (p0[:, 0] < 308) & (p0[:, 1] > 8) & (p0[:, 1] < 228)
+    assert inside.sum() > 500
+    error = np.linalg.norm(p1[inside] - p0[inside] - shift, axis=1)
+    assert np.median(error) < 0.05 and np.quantile(error, 0.95) < 0.2
+    # no structure, no corners: no pose, and a clear error for frames of different sizes
+    flat = np.full((120, 160), 128, np.uint8)
+    assert tracked_pose(flat, flat, (100.0, 100.0, 80.0, 60.0)).pose is None
+    with pytest.raises(ValueError, match="same size"):
+        track_corners(flat, np.full((120, 161), 128, np.uint8))
+    with pytest.raises(ValueError, match="as many"):
+        pose_from_matches(p0[:10], p1[:9], (100.0, 100.0, 80.0, 60.0))
 
 
 def test_rotation_and_direction_angles_closed_form():

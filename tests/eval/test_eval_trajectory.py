@@ -67,3 +67,18 @@ def test_a_straight_line_falls_back_to_origin_alignment_and_bad_shapes_fail():
         trajectory_errors(est[:3], ref)
     with pytest.raises(ValueError, match="no frame pairs"):
         trajectory_errors(est[:1], ref[:1])
+
+
+def test_poses_chained_in_float32_are_scored_as_the_exact_ones():
+    ref = hand_held(60)
+    steps = ref[1:] @ rigid_inverse(ref[:-1])
+    chained = [np.eye(4, dtype=np.float32)]
+    for step in steps.astype(np.float32):  # as a trajectory joined window by window in float32
+        chained.append(step @ chained[-1])
+    chained = np.stack(chained)
+    drift = np.abs(chained[:, :3, :3] @ chained[:, :3, :3].transpose(0, 2, 1) - np.eye(3)).max()
+    assert drift > 1e-7  # evo refuses rotations this far from orthonormal
+    e = trajectory_errors(chained, ref)
+    assert e["ate_m"] < 1e-4 and e["rpe_deg"] < 1e-3
+    with pytest.raises(ValueError, match="NaN"):
+        trajectory_errors(np.where(np.eye(4) > 0, np.nan, chained), ref)

@@ -148,6 +148,33 @@ def test_five_point_poses_recover_a_rendered_wide_baseline(room_pair):
     assert torch.equal(poses[0], torch.eye(4))
 
 
+def test_blurred_frames_take_the_pose_of_tracked_corners():
+    import cv2
+
+    from deepv2cd.eval.classical import five_point_pose
+
+    # a hand-held step (1.8 degrees, 7 cm) through a blurred lens: SIFT keeps too few matches
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    truth = _pose((0.01, -0.03, 0.005), (0.06, 0.01, -0.03))
+    (key, depth), (other, _) = render(np.eye(4), textures), render(truth, textures)
+    blurred = [cv2.GaussianBlur(x, (0, 0), 3.5) for x in (key, other)]
+    images = torch.from_numpy(np.stack(blurred)).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    assert not five_point_pose(images[0], images[1], K).reliable
+    still = torch.eye(4).repeat(2, 1, 1)
+    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), still)
+    assert rows[0]["used"] and rows[0]["matcher"] == "tracks" and rows[0]["translation"]
+    g = poses[1].double().numpy()
+    assert rotation_deg(g, truth) < 0.2  # SIFT's pose here: 0.46 degrees and 52 off in direction
+    assert direction_deg(g, truth) < 8.0
+    assert np.linalg.norm(g[:3, 3]) == pytest.approx(np.linalg.norm(truth[:3, 3]), rel=0.1)
+    # frames below MIN_TRACKING_PIXELS keep the network's pose: tracks are too coarse there
+    small = torch.nn.functional.avg_pool2d(images, 2)
+    half = torch.tensor(K) / 2 - torch.tensor([0.0, 0.0, 0.25, 0.25])
+    _, rows = five_point_poses(small, half, torch.ones(120, 160), still)
+    assert not rows[0]["used"] and rows[0]["matcher"] == "sift"
+
+
 def test_unreliable_pairs_keep_the_network_poses():
     flat = torch.full((3, 3, 120, 160), 128.0)
     network = torch.eye(4).repeat(3, 1, 1)

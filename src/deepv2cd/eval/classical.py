@@ -12,7 +12,8 @@ The reference is only as good as its matches. It fails where most of the image m
 that moves with the camera: about 0.09 degrees against the lidar's on ``real_kitti_traffic``,
 worse than identity poses there) and on blurred or textureless frames (few inliers). Each pair
 therefore carries its inlier count and ratio, and :attr:`FivePointPose.reliable` keeps only
-well-supported ones.
+well-supported ones. On blurred video frames, where SIFT finds too few matches, corners tracked from
+one frame into the next (:func:`tracked_pose`) often still give a well-supported pose.
 
 Needs OpenCV (``pip install opencv-python-headless``).
 
@@ -48,6 +49,10 @@ CHEIRALITY_DISTANCE = 1e6
 # 0.154 / 1.60 against 0.045 / 0.58; the median over 26 real stereo-rig pairs, 1.00 / 1.98 against
 # 0.38 / 0.66. It is deterministic (its own fixed seed) and no slower.
 ESSENTIAL_METHOD = "USAC_ACCURATE"
+# Corner tracking (:func:`track_corners`): the most corners tracked, and how near its corner a track
+# tracked back must end: one that comes back elsewhere has slid along an edge or into an occlusion.
+TRACKED_CORNERS = 3000
+FORWARD_BACKWARD_PX = 0.5
 
 
 def _need_cv2():
@@ -68,6 +73,8 @@ class FivePointPose:
             the world), with a unit translation (two views have no scale); None if it failed.
         matches: ratio-test matches; inliers: those RANSAC kept and that lie in front of both cameras.
         points0, points1: ``[inliers, 2]`` pixel coordinates of those inliers in each image (x, y).
+        matcher: where the matches came from: ``"sift"`` (:func:`five_point_pose`) or ``"tracks"``
+            (:func:`tracked_pose`).
     """
 
     pose: np.ndarray | None
@@ -75,6 +82,7 @@ class FivePointPose:
     inliers: int
     points0: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False, compare=False)
     points1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False, compare=False)
+    matcher: str = "sift"
 
     @property
     def inlier_ratio(self) -> float:
@@ -164,23 +172,45 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
                                         for x in (image0, image1))
     if size0 != size1:
         raise ValueError(f"images: expected the same size, got {size0[::-1]} and {size1[::-1]} (W x H)")
-    Km = _camera_matrix(K)
     if len(p0) < 5 or len(p1) < 5:
         return FivePointPose(None, 0, 0)
     pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d0, d1, k=2)
     good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    if len(good) < 5:
-        return FivePointPose(None, len(good), 0)
-    p0 = p0[[m.queryIdx for m in good]]
-    p1 = p1[[m.trainIdx for m in good]]
+    return pose_from_matches(p0[[m.queryIdx for m in good]].reshape(-1, 2),
+                             p1[[m.trainIdx for m in good]].reshape(-1, 2), K, threshold_px)
+
+
+def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px: float = 1.0,
+                      matcher: str = "sift") -> FivePointPose:
+    """The relative pose that five-point RANSAC (:data:`ESSENTIAL_METHOD`) fits to matched pixels.
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates (x, y) of the same points in two images.
+        K: ``(fx, fy, cx, cy)`` or ``[3, 3]`` for both; threshold_px: RANSAC's epipolar distance;
+        matcher: the name the result carries (:attr:`FivePointPose.matcher`).
+
+    Returns:
+        :class:`FivePointPose` with ``matches = M`` (``pose`` None when RANSAC finds no model).
+
+    Example:
+        >>> ref = pose_from_matches(p0, p1, (718.9, 718.9, 607.2, 185.2))   # doctest: +SKIP
+    """
+    cv2 = _need_cv2()
+    Km = _camera_matrix(K)
+    p0, p1 = np.asarray(points0, np.float64).reshape(-1, 2), np.asarray(points1, np.float64).reshape(-1, 2)
+    if len(p0) != len(p1):
+        raise ValueError(f"points: expected as many in each image, got {len(p0)} and {len(p1)}")
+    failed = FivePointPose(None, len(p0), 0, matcher=matcher)
+    if len(p0) < 5:
+        return failed
     try:
         E, mask = cv2.findEssentialMat(p0, p1, Km, method=getattr(cv2, ESSENTIAL_METHOD), prob=0.999,
                                        threshold=threshold_px)
     except cv2.error:  # a degenerate sample set (all matches on a line or a point) fails inside the solver
-        return FivePointPose(None, len(good), 0)
+        return failed
     if E is None or E.shape != (3, 3):  # several solutions stacked, or none: keep the first or give up
         if E is None or E.shape[0] < 3:
-            return FivePointPose(None, len(good), 0)
+            return failed
         E = E[:3]
     # the cheirality check counts the inliers in front of both cameras; OpenCV's default also drops
     # those further than 50 baselines (a long lens, or a short step of a car: most of the scene)
@@ -188,7 +218,59 @@ def five_point_pose(image0, image1, K, features: int = 4000, ratio: float = 0.8,
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
     keep = mask.ravel() > 0
-    return FivePointPose(pose, len(good), int(inliers), p0[keep], p1[keep])
+    return FivePointPose(pose, len(p0), int(inliers), p0[keep], p1[keep], matcher=matcher)
+
+
+def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
+                  forward_backward_px: float = FORWARD_BACKWARD_PX) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of ``image0`` tracked into ``image1`` by pyramidal Lucas-Kanade, both ways.
+
+    Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) are tracked forward and the result tracked
+    back (``cv2.calcOpticalFlowPyrLK``, 5 pyramid levels: motions up to about 150 pixels); a track
+    is kept where it comes back within ``forward_backward_px`` of its corner and ends inside the
+    image. Tracking needs no descriptor, so it holds on the blurred and weakly textured frames of
+    hand-held video where SIFT finds too few matches (the ScanNet demo clip: 300-350 tracks
+    against 17-34 SIFT inliers), but not across wide baselines or large changes of scale.
+
+    Args:
+        image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8, same size.
+        corners: the most corners taken in ``image0``.
+
+    Returns:
+        ``(points0 [M, 2], points1 [M, 2])`` float64 pixel coordinates (x, y).
+    """
+    cv2 = _need_cv2()
+    g0, g1 = _grey_uint8(image0), _grey_uint8(image1)
+    if g0.shape != g1.shape:
+        raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
+    none = np.zeros((0, 2))
+    start = cv2.goodFeaturesToTrack(g0, corners, 0.001, 5, blockSize=7)
+    if start is None:
+        return none, none
+    lk = {"winSize": (21, 21), "maxLevel": 4,
+          "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
+    start = start.astype(np.float32)
+    ahead, found, _ = cv2.calcOpticalFlowPyrLK(g0, g1, start, None, **lk)
+    back, found_back, _ = cv2.calcOpticalFlowPyrLK(g1, g0, ahead, None, **lk)
+    p0, p1 = start.reshape(-1, 2).astype(np.float64), ahead.reshape(-1, 2).astype(np.float64)
+    H, W = g0.shape
+    keep = ((found.ravel() == 1) & (found_back.ravel() == 1)
+            & (np.linalg.norm(back.reshape(-1, 2) - start.reshape(-1, 2), axis=1) < forward_backward_px)
+            & (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1))
+    return p0[keep], p1[keep]
+
+
+def tracked_pose(image0, image1, K, threshold_px: float = 1.0, **options) -> FivePointPose:
+    """:func:`five_point_pose` from tracked corners (:func:`track_corners`) instead of SIFT matches.
+
+    For consecutive frames of a video; ``options`` go to :func:`track_corners`. The result's
+    :attr:`FivePointPose.matcher` is ``"tracks"``.
+
+    Example:
+        >>> ref = tracked_pose(frame0_rgb, frame1_rgb, K)        # doctest: +SKIP
+    """
+    p0, p1 = track_corners(image0, image1, **options)
+    return pose_from_matches(p0, p1, K, threshold_px, matcher="tracks")
 
 
 def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:

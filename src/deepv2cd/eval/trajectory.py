@@ -34,6 +34,20 @@ def _need_evo():
     return metrics, GeometryException, PosePath3D
 
 
+def nearest_rigid(w2c: np.ndarray) -> np.ndarray:
+    """``[F, 4, 4]`` poses with each rotation replaced by the nearest rotation matrix (SVD, float64).
+
+    Poses chained in float32 drift from orthonormality by about 1e-7 a product, and ``evo`` refuses
+    rotations further than 1e-8 from it. The change is that small: no error moves measurably.
+    """
+    g = np.array(w2c, dtype=np.float64)
+    u, _, vt = np.linalg.svd(g[:, :3, :3])
+    flip = np.sign(np.linalg.det(u @ vt))  # a reflection's nearest rotation flips the last axis
+    u[:, :, 2] *= flip[:, None]
+    g[:, :3, :3] = u @ vt
+    return g
+
+
 def trajectory_errors(estimate: np.ndarray | torch.Tensor, reference: np.ndarray | torch.Tensor,
                       delta: int = 1, correct_scale: bool = True) -> dict:
     """ATE (aligned) and RPE of a trajectory, both world-to-camera ``[F, 4, 4]``, frame by frame.
@@ -53,6 +67,9 @@ def trajectory_errors(estimate: np.ndarray | torch.Tensor, reference: np.ndarray
     if est_w2c.shape != ref_w2c.shape or est_w2c.ndim != 3 or est_w2c.shape[1:] != (4, 4):
         raise ValueError(f"estimate, reference: expected two [F, 4, 4] trajectories, got {list(est_w2c.shape)} "
                          f"and {list(ref_w2c.shape)}")
+    if not (np.isfinite(est_w2c).all() and np.isfinite(ref_w2c).all()):
+        raise ValueError("estimate, reference: the trajectories hold NaN or infinite values")
+    est_w2c, ref_w2c = nearest_rigid(est_w2c), nearest_rigid(ref_w2c)
     if len(est_w2c) <= delta:
         raise ValueError(f"a trajectory of {len(est_w2c)} frames has no frame pairs {delta} apart")
     ref = PosePath3D(poses_se3=list(rigid_inverse(ref_w2c)))

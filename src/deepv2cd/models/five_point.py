@@ -5,12 +5,14 @@ on wider ones: two photos of a room or a stereo pair. SIFT matches and Nister's 
 (:func:`deepv2cd.eval.classical.five_point_pose`) recover such a pose from the frames at their own
 size, but only up to scale. This module gives it the network's scale: the inlier matches are
 triangulated with the unit-length translation, and the ratio of the network's keyframe depth to
-the triangulated depth at those pixels (its median) is the translation's length in metres.
+the triangulated depth at those pixels (its median) is the translation's length in metres. Where
+the SIFT matches are too few (blurred or weakly textured frames), corners tracked from the keyframe
+into the neighbour (:func:`deepv2cd.eval.classical.tracked_pose`) stand in for them.
 
 Each neighbour keeps the motion network's pose where the five-point pose is not reliable
-(:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches) or its
-inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`): blurred or textureless frames
-and a camera that stands still fall back to the network. Where the inliers move but hardly
+(:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches, by either
+matcher) or its inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`): textureless
+frames and a camera that stands still fall back to the network. Where the inliers move but hardly
 without the rotation (a camera turning on the spot, :data:`MIN_TRANSLATION_FLOW_PX`), the
 neighbour takes the five-point rotation with the network's translation. After the photometric
 refinement, a refined pose that no longer fits the five-point inliers gets the five-point pose
@@ -27,7 +29,7 @@ import numpy as np
 import torch
 
 from .._checks import check_shape
-from ..eval.classical import _camera_matrix, five_point_pose, sift_features
+from ..eval.classical import _camera_matrix, five_point_pose, sift_features, tracked_pose
 
 # A refined pose is kept while the five-point inliers' median Sampson error under it stays within
 # this factor of the five-point pose's own (or within REFINED_FLOOR_PX): beyond, the alignment has
@@ -60,6 +62,13 @@ MIN_TRANSLATION_FLOW_PX = 0.5
 # leave about as much or less.
 MAX_FLOW_GAIN = 3.0
 FLOW_SLACK_PX = 2.0
+
+# Corners tracked into the neighbour (:func:`tracked_pose`) stand in for unreliable SIFT matches on
+# frames of at least this many pixels. On smaller ones their poses are coarser than the refined
+# network's: on SynthDrive's test split at 64 x 192 they were taken for 21 % of the neighbours and
+# the translation direction went from 0.96 to 1.21 degrees; at 480 x 640 (SynthRoom in the TUM
+# layout, 3-frame clips) the rotation went from 0.34 to 0.26 degrees and the direction from 30.6 to 26.8.
+MIN_TRACKING_PIXELS = 320 * 240
 
 # Matches whose two rays meet at less than this angle fix no depth (a pure rotation has none).
 MIN_PARALLAX_DEG = 0.5
@@ -167,7 +176,9 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         ``network_poses``' dtype, and one row per neighbour: ``frame``, ``used`` (the five-point
         pose taken), ``translation`` (its translation's direction taken too: the inliers move by
         :data:`MIN_TRANSLATION_FLOW_PX` or more once the rotation is out; else the rotation comes
-        with the network's translation), ``inliers``, ``inlier_ratio``, ``flow_px`` and
+        with the network's translation), ``matcher`` (``"sift"``, or ``"tracks"`` where the SIFT
+        pose was not reliable and the tracked corners' was, on frames of :data:`MIN_TRACKING_PIXELS`
+        or more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
         ``translation_flow_px`` (the inliers' median displacement, and without the five-point
         rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
         :data:`MAX_FLOW_GAIN`) and ``scale`` (metres per unit of the five-point translation; None
@@ -186,12 +197,16 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
     K = intrinsics.detach().cpu().double().reshape(4)
     d = depth.detach().cpu().double().numpy()
     key = sift_features(images[keyframe])
+    track = images.shape[-2] * images.shape[-1] >= MIN_TRACKING_PIXELS
     for j in range(n):
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
+        if not ref.reliable and track:  # blurred or weakly textured frames: tracked corners often hold
+            tracked = tracked_pose(images[keyframe], images[j], K)
+            ref = tracked if tracked.reliable else ref
         flow, moved = inlier_flow(ref, K) if ref.inliers else (0.0, 0.0)
-        row = {"frame": j, "used": False, "translation": False, "inliers": ref.inliers,
+        row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),
                "translation_flow_px": round(moved, 2), "scale": None}
         rows.append(row)

@@ -158,6 +158,15 @@ def inlier_flow(ref, K) -> tuple[float, float]:
     return float(np.median(observed)), float(np.median(moved))
 
 
+def usable(ref, flow_px: float, translation_flow_px: float) -> bool:
+    """Whether a five-point pose may replace the network's: reliable (:attr:`FivePointPose.reliable`),
+    its inliers moving by :data:`MIN_FLOW_PX` or more, and its rotation, taken out, not leaving them
+    moving by more than :data:`MAX_FLOW_GAIN` times as much plus :data:`FLOW_SLACK_PX` (the degenerate
+    solution of a camera that hardly moves). ``flow_px``, ``translation_flow_px``: :func:`inlier_flow`."""
+    return (ref.reliable and flow_px >= MIN_FLOW_PX
+            and translation_flow_px <= MAX_FLOW_GAIN * flow_px + FLOW_SLACK_PX)
+
+
 def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torch.Tensor,
                      network_poses: torch.Tensor, keyframe: int = 0) -> tuple[torch.Tensor, list[dict]]:
     """Each neighbour's pose relative to the keyframe from five-point RANSAC, scaled by ``depth``.
@@ -177,8 +186,8 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         pose taken), ``translation`` (its translation's direction taken too: the inliers move by
         :data:`MIN_TRANSLATION_FLOW_PX` or more once the rotation is out; else the rotation comes
         with the network's translation), ``matcher`` (``"sift"``, or ``"tracks"`` where the SIFT
-        pose was not reliable and the tracked corners' was, on frames of :data:`MIN_TRACKING_PIXELS`
-        or more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
+        pose was not :func:`usable` and the tracked corners' was, on frames of
+        :data:`MIN_TRACKING_PIXELS` or more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
         ``translation_flow_px`` (the inliers' median displacement, and without the five-point
         rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
         :data:`MAX_FLOW_GAIN`) and ``scale`` (metres per unit of the five-point translation; None
@@ -202,15 +211,17 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
-        if not ref.reliable and track:  # blurred or weakly textured frames: tracked corners often hold
-            tracked = tracked_pose(images[keyframe], images[j], K)
-            ref = tracked if tracked.reliable else ref
         flow, moved = inlier_flow(ref, K) if ref.inliers else (0.0, 0.0)
+        if track and not usable(ref, flow, moved):  # blurred frames, or a degenerate solution: try tracks
+            tracked = tracked_pose(images[keyframe], images[j], K)
+            tracked_flow = inlier_flow(tracked, K) if tracked.inliers else (0.0, 0.0)
+            if usable(tracked, *tracked_flow):
+                ref, (flow, moved) = tracked, tracked_flow
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),
                "translation_flow_px": round(moved, 2), "scale": None}
         rows.append(row)
-        if not ref.reliable or flow < MIN_FLOW_PX or moved > MAX_FLOW_GAIN * flow + FLOW_SLACK_PX:
+        if not usable(ref, flow, moved):
             continue
         g = torch.from_numpy(ref.pose.copy())
         translation = moved >= MIN_TRANSLATION_FLOW_PX

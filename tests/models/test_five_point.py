@@ -323,6 +323,29 @@ def test_a_turn_that_explains_a_small_motion_is_not_used(monkeypatch):
     assert not rows[0]["used"] and torch.equal(poses, network)
 
 
+def test_a_degenerate_sift_pose_gives_way_to_the_tracked_corners(monkeypatch):
+    from deepv2cd.eval.classical import FivePointPose
+    from deepv2cd.models import five_point
+
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    truth = _pose((0.01, -0.03, 0.005), (0.06, 0.01, -0.03))
+    (key, depth), (other, _) = render(np.eye(4), textures), render(truth, textures)
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    # SIFT's pose: a 12-degree turn cancelled by a translation, well supported all the same
+    sift = five_point.five_point_pose(images[0], images[1], K)
+    wrong = _pose((0.0, math.radians(12), 0.0), (0.0, 0.0, 0.0))
+    wrong[:3, 3] = [1.0, 0.0, 0.0]
+    degenerate = FivePointPose(wrong, 320, 300, sift.points0[:300], sift.points1[:300])
+    assert not five_point.usable(degenerate, *five_point.inlier_flow(degenerate, K))
+    monkeypatch.setattr(five_point, "five_point_pose", lambda *a, **k: degenerate)
+    poses, rows = five_point.five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(),
+                                              torch.eye(4).repeat(2, 1, 1))
+    assert rows[0]["used"] and rows[0]["matcher"] == "tracks"
+    g = poses[1].double().numpy()
+    assert rotation_deg(g, truth) < 0.2 and direction_deg(g, truth) < 8.0
+
+
 def test_predict_command_matches_the_frames_read_again(tmp_path, room_pair):
     # the command reads the frames at the network's size for the maps and once more at their own
     # size for the five-point matching; the trajectory then holds the five-point pose

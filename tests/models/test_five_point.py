@@ -135,6 +135,20 @@ def room_pair():
     return images, torch.from_numpy(depth).float(), truth
 
 
+@pytest.fixture(scope="module")
+def hand_held_step():
+    """Grey frames and keyframe depth of a hand-held step in the room: 1.8 degrees of turn, 7 cm."""
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    truth = _pose((0.01, -0.03, 0.005), (0.06, 0.01, -0.03))
+    (key, depth), (other, _) = render(np.eye(4), textures), render(truth, textures)
+    return key, other, depth, truth
+
+
+def _as_clip(frames) -> torch.Tensor:
+    return torch.from_numpy(np.stack(frames)).float()[:, None].expand(len(frames), 3, 240, 320).contiguous()
+
+
 def test_five_point_poses_recover_a_rendered_wide_baseline(room_pair):
     images, depth, truth = room_pair
     network = torch.eye(4).repeat(2, 1, 1)  # a network that saw no motion at all
@@ -148,18 +162,14 @@ def test_five_point_poses_recover_a_rendered_wide_baseline(room_pair):
     assert torch.equal(poses[0], torch.eye(4))
 
 
-def test_blurred_frames_take_the_pose_of_tracked_corners():
+def test_blurred_frames_take_the_pose_of_tracked_corners(hand_held_step):
     import cv2
 
     from deepv2cd.eval.classical import five_point_pose
 
-    # a hand-held step (1.8 degrees, 7 cm) through a blurred lens: SIFT keeps too few matches
-    rng = np.random.default_rng(3)
-    textures = [_texture(rng) for _ in PLANES]
-    truth = _pose((0.01, -0.03, 0.005), (0.06, 0.01, -0.03))
-    (key, depth), (other, _) = render(np.eye(4), textures), render(truth, textures)
-    blurred = [cv2.GaussianBlur(x, (0, 0), 3.5) for x in (key, other)]
-    images = torch.from_numpy(np.stack(blurred)).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    # a hand-held step through a blurred lens: SIFT keeps too few matches
+    key, other, depth, truth = hand_held_step
+    images = _as_clip([cv2.GaussianBlur(x, (0, 0), 3.5) for x in (key, other)])
     assert not five_point_pose(images[0], images[1], K).reliable
     still = torch.eye(4).repeat(2, 1, 1)
     poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), still)
@@ -323,15 +333,12 @@ def test_a_turn_that_explains_a_small_motion_is_not_used(monkeypatch):
     assert not rows[0]["used"] and torch.equal(poses, network)
 
 
-def test_a_degenerate_sift_pose_gives_way_to_the_tracked_corners(monkeypatch):
+def test_a_degenerate_sift_pose_gives_way_to_the_tracked_corners(monkeypatch, hand_held_step):
     from deepv2cd.eval.classical import FivePointPose
     from deepv2cd.models import five_point
 
-    rng = np.random.default_rng(3)
-    textures = [_texture(rng) for _ in PLANES]
-    truth = _pose((0.01, -0.03, 0.005), (0.06, 0.01, -0.03))
-    (key, depth), (other, _) = render(np.eye(4), textures), render(truth, textures)
-    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    key, other, depth, truth = hand_held_step
+    images = _as_clip([key, other])
     # SIFT's pose: a 12-degree turn cancelled by a translation, well supported all the same
     sift = five_point.five_point_pose(images[0], images[1], K)
     wrong = _pose((0.0, math.radians(12), 0.0), (0.0, 0.0, 0.0))

@@ -14,7 +14,9 @@ from deepv2cd.eval.classical import direction_deg, rotation_deg  # noqa: E402
 from deepv2cd.geometry import se3_exp  # noqa: E402
 from deepv2cd.models import ModelConfig  # noqa: E402
 from deepv2cd.models.five_point import (  # noqa: E402
+    MAX_DEPTH_SPREAD,
     Matches,
+    depth_agreement,
     five_point_clip,
     five_point_poses,
     keep_consistent,
@@ -77,6 +79,33 @@ def test_metric_scale_recovers_the_translation_length():
     still = turn.copy()
     still[0, 3] = 1.0
     assert metric_scale(p0, p1, still, K, depth) is None
+
+
+def test_depth_agreement_measures_what_no_one_scale_explains():
+    rng = np.random.default_rng(2)
+    pose = _pose((0.01, 0.04, 0.0), (-0.35, 0.02, 0.2))
+    unit = pose.copy()
+    unit[:3, 3] /= np.linalg.norm(pose[:3, 3])
+    p0 = np.c_[rng.choice(np.arange(10, 310), 60, replace=False), rng.integers(10, 230, 60)].astype(float)
+    z = rng.uniform(2.0, 9.0, 60)
+    p1, _ = _project((np.c_[p0, np.ones(60)] @ np.linalg.inv(_matrix()).T) * z[:, None], pose)
+    at = (p0[:, 1].astype(int), p0[:, 0].astype(int))
+    depth = np.zeros((240, 320))
+    depth[at] = z
+    scale, spread = depth_agreement(p0, p1, unit, K, depth)
+    assert scale == pytest.approx(np.linalg.norm(pose[:3, 3]), rel=1e-6) and spread == pytest.approx(0.0, abs=1e-9)
+    # the network's depth off by a factor at each point: the spread is the factors' median absolute
+    # deviation in log, whatever the scale
+    log_factor = rng.normal(0.0, 0.3, 60)
+    depth[at] = 3.0 * z * np.exp(log_factor)
+    _, spread = depth_agreement(p0, p1, unit, K, depth)
+    assert spread == pytest.approx(np.median(np.abs(log_factor - np.median(log_factor))), rel=1e-9)
+    # a translation straight down where the camera moved sideways triangulates depths that no one
+    # scale maps onto the true ones
+    depth[at] = z
+    wrong = unit.copy()
+    wrong[:3, 3] = [0.0, 1.0, 0.0]
+    assert depth_agreement(p0, p1, wrong, K, depth)[1] > MAX_DEPTH_SPREAD
 
 
 def _texture(rng, size=512):

@@ -74,6 +74,14 @@ MIN_TRACKING_PIXELS = 320 * 240
 MIN_PARALLAX_DEG = 0.5
 # Fewer well-conditioned matches than this: the translation keeps the network's length.
 MIN_SCALE_POINTS = 10
+# Nor where the network's depth and the triangulated one disagree by more than this beyond one scale
+# (:func:`depth_agreement`, the median absolute deviation of their log ratio): a wrong translation
+# direction triangulates depths that no scale maps onto the network's, and their median ratio can be
+# anything (a SynthRoom pair 69 degrees off in direction: spread 0.82, a length of 2.6 m for a 7.8 cm
+# step, which broke the chained trajectory). Correct poses spread 0.02-0.42 on SynthRoom at 480 x 640
+# and up to 0.29 on the real traffic drive; on a real stereo rig, where the indoor network's depth is
+# poor, up to 1.3 (their directions right all the same: only the length is given up).
+MAX_DEPTH_SPREAD = 0.6
 
 
 @dataclass(frozen=True)
@@ -137,6 +145,19 @@ def metric_scale(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K, 
         The scale, or None when fewer than :data:`MIN_SCALE_POINTS` matches lie in front of the
         camera with a parallax of at least :data:`MIN_PARALLAX_DEG` (too little baseline).
     """
+    return depth_agreement(points0, points1, pose, K, depth)[0]
+
+
+def depth_agreement(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K,
+                    depth: np.ndarray) -> tuple[float | None, float | None]:
+    """:func:`metric_scale`, and how far the depths disagree beyond that one scale.
+
+    Returns:
+        ``(scale, spread)``: the scale as :func:`metric_scale` gives it, and the median absolute
+        deviation of ``log(depth / triangulated depth)`` over the same matches (0 where the two
+        depths differ by one scale only; 0.5 means half the matches are off by more than a factor of
+        1.65 either way). Both None where the scale is.
+    """
     z, parallax = triangulate_keyframe_depth(points0, points1, pose, K)
     H, W = depth.shape
     x = np.clip(np.rint(points0[:, 0]).astype(int), 0, W - 1)
@@ -144,8 +165,10 @@ def metric_scale(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K, 
     d = depth[y, x]
     ok = (z > 0) & (parallax >= MIN_PARALLAX_DEG) & np.isfinite(d) & (d > 0)
     if ok.sum() < MIN_SCALE_POINTS:
-        return None
-    return float(np.median(d[ok] / z[ok]))
+        return None, None
+    ratio = d[ok] / z[ok]
+    log_ratio = np.log(ratio)
+    return float(np.median(ratio)), float(np.median(np.abs(log_ratio - np.median(log_ratio))))
 
 
 def inlier_flow(ref, K) -> tuple[float, float]:
@@ -190,8 +213,10 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         :data:`MIN_TRACKING_PIXELS` or more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
         ``translation_flow_px`` (the inliers' median displacement, and without the five-point
         rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
-        :data:`MAX_FLOW_GAIN`) and ``scale`` (metres per unit of the five-point translation; None
-        where the network's length was kept or its translation not used); rows used also hold
+        :data:`MAX_FLOW_GAIN`), ``depth_spread`` (:func:`depth_agreement`; None where no scale was
+        fitted) and ``scale`` (metres per unit of the five-point translation; None where the
+        network's length was kept: too little parallax, a spread over :data:`MAX_DEPTH_SPREAD`, or
+        no translation taken); rows used also hold
         their inlier ``matches`` where the translation is taken (:class:`Matches`, for
         :func:`keep_consistent`).
     """
@@ -225,7 +250,10 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
             continue
         g = torch.from_numpy(ref.pose.copy())
         translation = moved >= MIN_TRANSLATION_FLOW_PX
-        scale = metric_scale(ref.points0, ref.points1, ref.pose, K, d) if translation else None
+        scale, spread = depth_agreement(ref.points0, ref.points1, ref.pose, K, d) if translation else (None, None)
+        row["depth_spread"] = None if spread is None else round(spread, 3)
+        if spread is not None and spread > MAX_DEPTH_SPREAD:  # no one scale fits: keep the network's length
+            scale = None
         if translation:
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
         else:  # the direction is ill-conditioned: the rotation, with the network's translation

@@ -93,3 +93,17 @@ def test_errors_by_turn_split_the_frames_by_the_true_rotation():
     headers, rows = turn_table({"poses": m})
     assert [r[0] for r in rows] == ["0-2", "2-5"] and "frames" in headers
     assert turn_table({"poses": {"by_turn": {"0-2": low}}}) is None  # one bin: the main table says it all
+
+
+def test_five_point_shares_count_the_neighbours_and_the_tracked_ones():
+    from deepv2cd.eval.poses import five_point_shares
+    from deepv2cd.eval.report import protocol_summary
+
+    rows = [{"used": True, "matcher": "sift"}, {"used": True, "matcher": "tracks"},
+            {"used": False, "matcher": "tracks"}, {"used": False, "matcher": "sift"}]
+    shares = five_point_shares(rows)
+    assert shares == {"five_point_share": 0.5, "tracked_share": 0.25}
+    assert five_point_shares([]) == {"five_point_share": None, "tracked_share": None}
+    line = protocol_summary({"protocol": {"name": "tum-rgbd", **shares}, "count": 4})
+    assert "five-point poses for 50 % of neighbours (25 % from tracked corners)" in line
+    assert "tracked" not in protocol_summary({"protocol": {"name": "x", "five_point_share": 0.5, "tracked_share": 0.0}})

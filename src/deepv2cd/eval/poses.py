@@ -135,3 +135,17 @@ def turn_breakdown(identity_deg, rot_deg, trans_dir_deg=None, bins=TURN_BINS_DEG
 def _nanmean(values: torch.Tensor) -> float:
     finite = values[~torch.isnan(values)]
     return float(finite.mean()) if finite.numel() else math.nan
+
+
+def five_point_shares(rows: list[dict]) -> dict:
+    """The share of neighbours that took a five-point pose, and of those from tracked corners.
+
+    ``rows``: :func:`deepv2cd.models.five_point.five_point_poses` rows of any number of clips.
+    Returns ``{"five_point_share", "tracked_share"}`` over all rows (None for no rows).
+    """
+    if not rows:
+        return {"five_point_share": None, "tracked_share": None}
+    used = [r["used"] for r in rows]
+    tracked = [r["used"] and r.get("matcher") == "tracks" for r in rows]
+    return {"five_point_share": round(sum(used) / len(rows), 4), "tracked_share": round(sum(tracked) / len(rows), 4)}
+

@@ -144,6 +144,7 @@ def protocol_summary(results: dict) -> str:
     given = f" | poses given: {p['poses_given']}" if p.get("poses_given") else ""
     if p.get("five_point_share") is not None:
         given += f" | five-point poses for {100 * p['five_point_share']:.0f} % of neighbours"
+        given += f" ({100 * p['tracked_share']:.0f} % from tracked corners)" if p.get("tracked_share") else ""
     return (f"protocol: {p.get('name')} | crop {crop} | gt in ({p.get('min_depth')}, {p.get('max_depth')}) m | "
             f"scaling {p.get('scaling')} ({order}) | per image, then mean | {results.get('count')} images{given}")
 

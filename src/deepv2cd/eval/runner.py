@@ -29,7 +29,7 @@ from ..utils.atomic import atomic_directory, atomic_write_text, json_ready
 from .calibration import CalibrationAccumulator
 from .describe import model_description
 from .metrics import align_prediction, compute_errors, evaluation_mask, mean_metrics
-from .poses import pose_errors, summarize_pose_errors
+from .poses import five_point_shares, pose_errors, summarize_pose_errors
 from .protocols import Protocol, protocol_for
 from .sparsification import SPARSIFICATION_METRICS, curve_area, mean_sparsification, sparsification
 
@@ -396,7 +396,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
             alignment_size = list(clip.meta["alignment_images"].shape[-2:])
         with torch.inference_mode():
             pred = model.predict(clip.images[None].to(device), clip.intrinsics[None].to(device), **kwargs)
-        five_point += [r["used"] for rows in (getattr(pred, "five_point", None) or []) for r in rows]
+        five_point += [r for rows in (getattr(pred, "five_point", None) or []) for r in rows]
         sample = acc.add(pred, clip)
         if sample is not None and len(shown) < samples:
             sample.name = _clip_name(clip.meta, i)
@@ -415,7 +415,7 @@ def evaluate(model, dataset, protocol: Protocol | str, out_dir: str | os.PathLik
         "pose_refinement": "none" if known_poses else pose_refinement_label(model, refine_poses),
         "poses_given": "ground truth" if known_poses else None,
         "pose_source": None if known_poses else pose_source,
-        "five_point_share": round(sum(five_point) / len(five_point), 4) if five_point else None,
+        **five_point_shares(five_point),  # and the share of them from tracked corners
         "frames": frames,
         "size": list(size) if size else None,
         "alignment_size": alignment_size,  # the loader's larger frames, where the poses were matched / aligned

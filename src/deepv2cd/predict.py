@@ -431,8 +431,10 @@ def predict_sequence(model, frames, intrinsics: torch.Tensor, out_dir, windows: 
         entries[-1]["stats"]["parallax_px"] = keyframe_parallax(result.depth, result.poses, intrinsics,
                                                                 result.window.position)
         entries[-1]["stats"]["turn_deg"] = window_turn(result.poses)
-        if result.five_point is not None:  # which neighbours the five-point poses posed
-            entries[-1]["stats"]["five_point_frames"] = sum(r["used"] for r in result.five_point)
+        if result.five_point is not None:  # how many neighbours the five-point poses posed, and from tracks
+            used = [r for r in result.five_point if r["used"]]
+            entries[-1]["stats"].update(five_point_frames=len(used),
+                                        tracked_frames=sum(r.get("matcher") == "tracks" for r in used))
         window_poses.append((result.window, result.poses))
         if keep_results:
             kept.append(result)

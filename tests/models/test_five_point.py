@@ -406,7 +406,8 @@ def test_predict_command_matches_the_frames_read_again(tmp_path, room_pair):
                  "--no-progress", "--device", "cpu"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["input"]["size"] == [96, 128] and summary["options"]["match_size"] == [240, 320]
-    assert summary["keyframes"][0]["stats"]["five_point_frames"] == 1
+    assert summary["keyframes"][0]["stats"]["five_point_frames"] == 1  # SIFT matches the sharp room pair
+    assert summary["keyframes"][0]["stats"]["tracked_frames"] == 0
     g = read_poses_kitti(out / "trajectory_kitti.txt").numpy()  # world-to-camera, the first frame the world
     rel = g[1] @ np.linalg.inv(g[0])
     assert rotation_deg(rel, truth) < 0.3 and direction_deg(rel, truth) < 3.0

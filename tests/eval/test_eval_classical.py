@@ -129,3 +129,15 @@ def test_sift_features_of_a_frame_seen_again_come_from_the_cache(drive_clips, mo
     assert len(classical._feature_cache) == classical.FEATURE_CACHE_FRAMES
     classical.sift_features(image)  # pushed out by the newer frames: described again
     assert len(calls) == 2 + classical.FEATURE_CACHE_FRAMES + 3 + 1
+
+
+def test_reliable_asks_more_of_sift_matches_than_of_tracks_that_agree():
+    from deepv2cd.eval.classical import FivePointPose
+
+    g = np.eye(4)
+    assert FivePointPose(g, 200, 100).reliable and not FivePointPose(g, 201, 100).reliable  # half the matches
+    assert not FivePointPose(g, 94, 89).reliable  # SIFT: too few
+    assert FivePointPose(g, 94, 89, matcher="tracks").reliable  # tracks almost all in agreement
+    assert not FivePointPose(g, 120, 89, matcher="tracks").reliable
+    assert not FivePointPose(g, 50, 49, matcher="tracks").reliable
+    assert not FivePointPose(None, 94, 89, matcher="tracks").reliable

@@ -40,6 +40,11 @@ from ..geometry import intrinsics_matrix, rotation_angle
 # ScanNet ones 0-34 at 0-55 %, where plain RANSAC's solution changed from one seed to the next.
 MIN_INLIERS = 100
 MIN_INLIER_RATIO = 0.5
+# Tracked corners (:func:`tracked_pose`) that agree almost to a match are trusted from fewer: a turn
+# of 14 degrees across blurred frames left 89 tracks of 94 in the overlap, and their pose was 3.4
+# degrees off where the motion network's was 50. Random consensus at this share is out of reach.
+MIN_TRACKED_INLIERS = 50
+MIN_TRACKED_INLIER_RATIO = 0.9
 # Triangulated inliers further than this many baselines count as in front (at infinity).
 CHEIRALITY_DISTANCE = 1e6
 # OpenCV's USAC_ACCURATE: the five-point solver in graph-cut RANSAC with local optimisation, whose
@@ -90,8 +95,14 @@ class FivePointPose:
 
     @property
     def reliable(self) -> bool:
-        """Enough well-distributed support to serve as a reference (see :data:`MIN_INLIERS`)."""
-        return self.pose is not None and self.inliers >= MIN_INLIERS and self.inlier_ratio >= MIN_INLIER_RATIO
+        """Enough well-distributed support to serve as a reference (see :data:`MIN_INLIERS`; tracked
+        corners also with :data:`MIN_TRACKED_INLIERS` at :data:`MIN_TRACKED_INLIER_RATIO`)."""
+        if self.pose is None:
+            return False
+        if self.inliers >= MIN_INLIERS and self.inlier_ratio >= MIN_INLIER_RATIO:
+            return True
+        return (self.matcher == "tracks" and self.inliers >= MIN_TRACKED_INLIERS
+                and self.inlier_ratio >= MIN_TRACKED_INLIER_RATIO)
 
 
 def _grey_uint8(image) -> np.ndarray:

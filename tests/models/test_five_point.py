@@ -382,6 +382,28 @@ def test_a_degenerate_sift_pose_gives_way_to_the_tracked_corners(monkeypatch, ha
     assert rotation_deg(g, truth) < 0.2 and direction_deg(g, truth) < 8.0
 
 
+def test_a_sift_pose_whose_depths_disagree_gives_way_to_the_tracked_corners(monkeypatch, hand_held_step):
+    from deepv2cd.eval.classical import FivePointPose
+    from deepv2cd.models import five_point
+
+    key, other, depth, truth = hand_held_step
+    images = _as_clip([key, other])
+    sift = five_point.five_point_pose(images[0], images[1], K)
+    # the true turn with the translation pointing up and forward where the camera moved sideways
+    wrong = truth.copy()
+    wrong[:3, 3] = [0.0, -0.5**0.5, 0.5**0.5]
+    bad = FivePointPose(wrong, sift.matches, sift.inliers, sift.points0, sift.points1)
+    assert five_point.usable(bad, *five_point.inlier_flow(bad, K))
+    assert five_point.depth_agreement(bad.points0, bad.points1, wrong, K, depth)[1] > MAX_DEPTH_SPREAD
+    monkeypatch.setattr(five_point, "five_point_pose", lambda *a, **k: bad)
+    poses, rows = five_point.five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(),
+                                              torch.eye(4).repeat(2, 1, 1))
+    assert rows[0]["used"] and rows[0]["matcher"] == "tracks" and rows[0]["depth_spread"] < MAX_DEPTH_SPREAD
+    g = poses[1].double().numpy()
+    assert direction_deg(g, truth) < 8.0
+    assert np.linalg.norm(g[:3, 3]) == pytest.approx(np.linalg.norm(truth[:3, 3]), rel=0.1)
+
+
 def test_predict_command_matches_the_frames_read_again(tmp_path, room_pair):
     # the command reads the frames at the network's size for the maps and once more at their own
     # size for the five-point matching; the trajectory then holds the five-point pose

@@ -74,13 +74,15 @@ MIN_TRACKING_PIXELS = 320 * 240
 MIN_PARALLAX_DEG = 0.5
 # Fewer well-conditioned matches than this: the translation keeps the network's length.
 MIN_SCALE_POINTS = 10
-# Nor where the network's depth and the triangulated one disagree by more than this beyond one scale
-# (:func:`depth_agreement`, the median absolute deviation of their log ratio): a wrong translation
-# direction triangulates depths that no scale maps onto the network's, and their median ratio can be
-# anything (a SynthRoom pair 69 degrees off in direction: spread 0.82, a length of 2.6 m for a 7.8 cm
-# step, which broke the chained trajectory). Correct poses spread 0.02-0.42 on SynthRoom at 480 x 640
-# and up to 0.29 on the real traffic drive; on a real stereo rig, where the indoor network's depth is
-# poor, up to 1.3 (their directions right all the same: only the length is given up).
+# A SIFT pose whose triangulated depths no one scale maps onto the network's (:func:`depth_agreement`:
+# the median absolute deviation of their log ratio over this) gives way to the tracked corners' pose
+# where theirs agree. A wrong translation direction triangulates such depths, and their median ratio
+# can be anything: a SynthRoom pair 69 degrees off in direction spread 0.82 and took a length of
+# 2.6 m for a 7.8 cm step, which broke the chained trajectory (ATE 0.27 m); the tracked corners' pose
+# there is 2.7 degrees off. Correct poses spread 0.02-0.42 on SynthRoom at 480 x 640 and 0.03-0.29 on
+# the real traffic drive; where the network's depth is poor, more (a real stereo rig with the indoor
+# model: up to 1.3; NYU with the driving model: 0.44-0.69), and the SIFT pose stays unless the
+# tracked one agrees.
 MAX_DEPTH_SPREAD = 0.6
 
 
@@ -209,14 +211,14 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         pose taken), ``translation`` (its translation's direction taken too: the inliers move by
         :data:`MIN_TRANSLATION_FLOW_PX` or more once the rotation is out; else the rotation comes
         with the network's translation), ``matcher`` (``"sift"``, or ``"tracks"`` where the SIFT
-        pose was not :func:`usable` and the tracked corners' was, on frames of
-        :data:`MIN_TRACKING_PIXELS` or more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
+        pose was not :func:`usable`, or its depths spread over :data:`MAX_DEPTH_SPREAD`, and the
+        tracked corners' pose was usable (and agreed), on frames of :data:`MIN_TRACKING_PIXELS` or
+        more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
         ``translation_flow_px`` (the inliers' median displacement, and without the five-point
         rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
         :data:`MAX_FLOW_GAIN`), ``depth_spread`` (:func:`depth_agreement`; None where no scale was
         fitted) and ``scale`` (metres per unit of the five-point translation; None where the
-        network's length was kept: too little parallax, a spread over :data:`MAX_DEPTH_SPREAD`, or
-        no translation taken); rows used also hold
+        network's length was kept: too little parallax, or no translation taken); rows used also hold
         their inlier ``matches`` where the translation is taken (:class:`Matches`, for
         :func:`keep_consistent`).
     """
@@ -232,15 +234,24 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
     d = depth.detach().cpu().double().numpy()
     key = sift_features(images[keyframe])
     track = images.shape[-2] * images.shape[-1] >= MIN_TRACKING_PIXELS
+
+    def spread(pose, moved: float) -> float:  # 0 where the translation is not taken or fixes no scale
+        if moved < MIN_TRANSLATION_FLOW_PX:
+            return 0.0
+        return depth_agreement(pose.points0, pose.points1, pose.pose, K, d)[1] or 0.0
+
     for j in range(n):
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
         flow, moved = inlier_flow(ref, K) if ref.inliers else (0.0, 0.0)
-        if track and not usable(ref, flow, moved):  # blurred frames, or a degenerate solution: try tracks
+        sift_usable = usable(ref, flow, moved)
+        # blurred frames, a degenerate solution, or depths no one scale maps onto the network's: try tracks
+        if track and (not sift_usable or spread(ref, moved) > MAX_DEPTH_SPREAD):
             tracked = tracked_pose(images[keyframe], images[j], K)
             tracked_flow = inlier_flow(tracked, K) if tracked.inliers else (0.0, 0.0)
-            if usable(tracked, *tracked_flow):
+            if usable(tracked, *tracked_flow) and (
+                    not sift_usable or spread(tracked, tracked_flow[1]) <= MAX_DEPTH_SPREAD):  # and agrees
                 ref, (flow, moved) = tracked, tracked_flow
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),
@@ -250,10 +261,8 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
             continue
         g = torch.from_numpy(ref.pose.copy())
         translation = moved >= MIN_TRANSLATION_FLOW_PX
-        scale, spread = depth_agreement(ref.points0, ref.points1, ref.pose, K, d) if translation else (None, None)
-        row["depth_spread"] = None if spread is None else round(spread, 3)
-        if spread is not None and spread > MAX_DEPTH_SPREAD:  # no one scale fits: keep the network's length
-            scale = None
+        scale, agreement = depth_agreement(ref.points0, ref.points1, ref.pose, K, d) if translation else (None, None)
+        row["depth_spread"] = None if agreement is None else round(agreement, 3)
         if translation:
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
         else:  # the direction is ill-conditioned: the rotation, with the network's translation

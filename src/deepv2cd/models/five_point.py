@@ -84,6 +84,11 @@ MIN_SCALE_POINTS = 10
 # model: up to 1.3; NYU with the driving model: 0.44-0.69), and the SIFT pose stays unless the
 # tracked one agrees.
 MAX_DEPTH_SPREAD = 0.6
+# ... and where the tracked pose also explains this share of the SIFT inliers within a pixel: the SIFT
+# matches are right where only their pose is wrong. Tracks can be wrong where SIFT is not: on a real
+# stereo rig's chessboard pair (a wide baseline over a repeated pattern) the tracked pose was 3 degrees
+# and 119 degrees of direction off where SIFT's was 0.4 and 0.2, with a spread of 1.0-1.3.
+MIN_EXPLAINED = 0.5
 
 
 @dataclass(frozen=True)
@@ -240,6 +245,9 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
             return 0.0
         return depth_agreement(pose.points0, pose.points1, pose.pose, K, d)[1] or 0.0
 
+    def explains(pose, matched) -> bool:  # most of the other pose's inliers lie within RANSAC's 1 pixel of it
+        return float(np.mean(sampson_error(matched.points0, matched.points1, pose, K) < 1.0)) >= MIN_EXPLAINED
+
     for j in range(n):
         if j == keyframe:
             continue
@@ -250,8 +258,8 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         if track and (not sift_usable or spread(ref, moved) > MAX_DEPTH_SPREAD):
             tracked = tracked_pose(images[keyframe], images[j], K)
             tracked_flow = inlier_flow(tracked, K) if tracked.inliers else (0.0, 0.0)
-            if usable(tracked, *tracked_flow) and (
-                    not sift_usable or spread(tracked, tracked_flow[1]) <= MAX_DEPTH_SPREAD):  # and agrees
+            if usable(tracked, *tracked_flow) and (not sift_usable or (
+                    spread(tracked, tracked_flow[1]) <= MAX_DEPTH_SPREAD and explains(tracked.pose, ref))):
                 ref, (flow, moved) = tracked, tracked_flow
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),

@@ -35,6 +35,9 @@ BENCHMARKS = [
      ["indoor.py", "--checkpoint", f"{_SHIPPED_CD.format(data='SynthRoom')} (shipped deepv2cd-indoor)"
                                    "=weights/deepv2cd-indoor",
       "--checkpoint", f"{_SHIPPED_D} (shipped deepv2d-indoor)=weights/deepv2d-indoor"]),
+    ("indoor models on hand-held video, sharp and motion-blurred (SynthRoom at 480 x 640, TUM layout)",
+     ["blurred_rooms.py", "--checkpoint", "deepv2cd-indoor=weights/deepv2cd-indoor",
+      "--checkpoint", "deepv2d-indoor=weights/deepv2d-indoor"]),
     ("indoor models on a real two-view scene with metric depth (scikit-image's Middlebury Motorcycle)",
      ["middlebury_pair.py", "--motorcycle", "--checkpoint", "deepv2cd-indoor=weights/deepv2cd-indoor",
       "--checkpoint", "deepv2d-indoor=weights/deepv2d-indoor"]),

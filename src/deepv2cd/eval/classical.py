@@ -240,7 +240,7 @@ def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
     back (``cv2.calcOpticalFlowPyrLK``, 5 pyramid levels: motions up to about 150 pixels); a track
     is kept where it comes back within ``forward_backward_px`` of its corner and ends inside the
     image. Tracking needs no descriptor, so it holds on the blurred and weakly textured frames of
-    hand-held video where SIFT finds too few matches (the ScanNet demo clip: 300-350 tracks
+    hand-held video where SIFT finds too few matches (the ScanNet demo clip: 210-350 tracked inliers
     against 17-34 SIFT inliers), but not across wide baselines or large changes of scale.
 
     Args:

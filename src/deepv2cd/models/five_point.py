@@ -240,10 +240,12 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
     key = sift_features(images[keyframe])
     track = images.shape[-2] * images.shape[-1] >= MIN_TRACKING_PIXELS
 
-    def spread(pose, moved: float) -> float:  # 0 where the translation is not taken or fixes no scale
-        if moved < MIN_TRANSLATION_FLOW_PX:
-            return 0.0
-        return depth_agreement(pose.points0, pose.points1, pose.pose, K, d)[1] or 0.0
+    def assess(pose):  # usable?, the inliers' flows, and the metric scale and depth spread where it is
+        flow, moved = inlier_flow(pose, K) if pose.inliers else (0.0, 0.0)
+        ok = usable(pose, flow, moved)
+        fit = depth_agreement(pose.points0, pose.points1, pose.pose, K, d) if ok and moved >= MIN_TRANSLATION_FLOW_PX \
+            else (None, None)
+        return ok, flow, moved, *fit
 
     def explains(pose, matched) -> bool:  # most of the other pose's inliers lie within RANSAC's 1 pixel of it
         return float(np.mean(sampson_error(matched.points0, matched.points1, pose, K) < 1.0)) >= MIN_EXPLAINED
@@ -252,25 +254,23 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
-        flow, moved = inlier_flow(ref, K) if ref.inliers else (0.0, 0.0)
-        sift_usable = usable(ref, flow, moved)
+        ok, flow, moved, scale, spread = assess(ref)
         # blurred frames, a degenerate solution, or depths no one scale maps onto the network's: try tracks
-        if track and (not sift_usable or spread(ref, moved) > MAX_DEPTH_SPREAD):
+        if track and (not ok or (spread or 0.0) > MAX_DEPTH_SPREAD):
             tracked = tracked_pose(images[keyframe], images[j], K)
-            tracked_flow = inlier_flow(tracked, K) if tracked.inliers else (0.0, 0.0)
-            if usable(tracked, *tracked_flow) and (not sift_usable or (
-                    spread(tracked, tracked_flow[1]) <= MAX_DEPTH_SPREAD and explains(tracked.pose, ref))):
-                ref, (flow, moved) = tracked, tracked_flow
+            alternative = assess(tracked)
+            tracked_ok, tracked_spread = alternative[0], alternative[-1]
+            if tracked_ok and (not ok or ((tracked_spread or 0.0) <= MAX_DEPTH_SPREAD and explains(tracked.pose, ref))):
+                ref, (ok, flow, moved, scale, spread) = tracked, alternative
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),
                "translation_flow_px": round(moved, 2), "scale": None}
         rows.append(row)
-        if not usable(ref, flow, moved):
+        if not ok:
             continue
         g = torch.from_numpy(ref.pose.copy())
         translation = moved >= MIN_TRANSLATION_FLOW_PX
-        scale, agreement = depth_agreement(ref.points0, ref.points1, ref.pose, K, d) if translation else (None, None)
-        row["depth_spread"] = None if agreement is None else round(agreement, 3)
+        row["depth_spread"] = None if spread is None else round(spread, 3)
         if translation:
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
         else:  # the direction is ill-conditioned: the rotation, with the network's translation

@@ -141,3 +141,55 @@ def test_reliable_asks_more_of_sift_matches_than_of_tracks_that_agree():
     assert not FivePointPose(g, 120, 89, matcher="tracks").reliable
     assert not FivePointPose(g, 50, 49, matcher="tracks").reliable
     assert not FivePointPose(None, 94, 89, matcher="tracks").reliable
+
+
+def _turn_with_a_short_step(seed: int, K=(525.0, 525.0, 319.5, 239.5), n: int = 1500):
+    """Matches of a hand-held turn of 7 degrees with a 1 cm step, tracked to 0.03 px, 2 % outliers."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    x, y, z = rng.uniform(0, 640, n), rng.uniform(0, 480, n), rng.uniform(1.5, 6.0, n)
+    X = np.stack([(x - K[2]) / K[0] * z, (y - K[3]) / K[1] * z, z], 1)
+    axis = rng.normal(size=3) * (1.0, 1.0, 0.2)
+    g = np.eye(4)
+    g[:3, :3] = cv2.Rodrigues(axis / np.linalg.norm(axis) * math.radians(7.0))[0]
+    step = rng.normal(size=3)
+    g[:3, 3] = step / np.linalg.norm(step) * 0.01
+    Y = X @ g[:3, :3].T + g[:3, 3]
+    seen = np.stack([Y[:, 0] / Y[:, 2] * K[0] + K[2], Y[:, 1] / Y[:, 2] * K[1] + K[3]], 1)
+    p0 = np.stack([x, y], 1) + rng.normal(0, 0.03, (n, 2))
+    p1 = seen + rng.normal(0, 0.03, (n, 2))
+    wrong = rng.random(n) < 0.02
+    p1[wrong] += rng.uniform(-30, 30, (int(wrong.sum()), 2))
+    inside = (seen[:, 0] > 0) & (seen[:, 0] < 640) & (seen[:, 1] > 0) & (seen[:, 1] < 480)
+    return p0[inside], p1[inside], g, wrong[inside], K
+
+
+def test_precise_matches_of_a_turn_with_a_short_step_give_its_direction():
+    # within RANSAC's 1 px a wrong translation traded for a slightly wrong turn keeps as many of these
+    # matches as the truth: the 1 px run alone left 2 of these 12 pairs 82 and 138 degrees off
+    errors = []
+    for seed in range(12):
+        p0, p1, truth, wrong, K = _turn_with_a_short_step(seed)
+        ref = pose_from_matches(p0, p1, K)
+        errors.append((rotation_deg(truth, ref.pose), direction_deg(ref.pose, truth)))
+        # the inliers are still those within 1 px of the winner: every true match, and the few outliers
+        # that happen to fall within 1 px of their epipolar line (about one in fifteen)
+        assert ref.inliers >= 0.99 * (~wrong).sum() and ref.inliers <= (~wrong).sum() + wrong.sum() // 4
+    errors = np.array(errors)
+    assert errors[:, 0].max() < 0.02 and errors[:, 1].max() < 2.5, errors.round(2)
+    assert errors[:, 1].mean() < 0.8
+
+
+def test_sampson_distance_and_the_robust_cost_closed_form():
+    from deepv2cd.eval.classical import robust_epipolar_cost, sampson_distance
+
+    E = np.array([[0.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # a sideways step: matches stay on their row
+    K = np.eye(3)
+    p0 = np.array([[0.0, 0.0], [1.0, 2.0], [3.0, -1.0]])
+    p1 = p0 + np.array([[0.7, 0.0], [-2.0, 0.5], [4.0, 3.0]])  # 0, 0.5 and 3 px off their row
+    d = sampson_distance(p0, p1, E)
+    np.testing.assert_allclose(d, np.array([0.0, 0.5, 3.0]) / math.sqrt(2), atol=1e-12)
+    np.testing.assert_allclose(robust_epipolar_cost(p0, p1, E, K, 0.5), np.log1p((d / 0.5) ** 2).sum())
+    assert robust_epipolar_cost(p0, p1, 3.0 * E, K, 0.5) == pytest.approx(robust_epipolar_cost(p0, p1, E, K, 0.5))
+    assert np.isnan(sampson_distance(p0, p1, np.zeros((3, 3)))).all()

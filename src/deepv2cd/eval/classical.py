@@ -54,6 +54,15 @@ CHEIRALITY_DISTANCE = 1e6
 # 0.154 / 1.60 against 0.045 / 0.58; the median over 26 real stereo-rig pairs, 1.00 / 1.98 against
 # 0.38 / 0.66. It is deterministic (its own fixed seed) and no slower.
 ESSENTIAL_METHOD = "USAC_ACCURATE"
+# RANSAC runs at these multiples of its epipolar threshold, and the essential matrix with the lowest
+# robust cost over all the matches (:func:`robust_epipolar_cost`, Cauchy's at half the threshold)
+# wins. Matched points are often far more precise than the 1 pixel that RANSAC lets pass (tracked
+# corners to about 0.1): within that pixel a wrong turn traded for a wrong translation keeps as many
+# matches as the right pose, and RANSAC stops there. On 66 SynthRoom pairs the tracked poses' mean
+# translation direction error goes from 11.1 to 9.8 degrees (median 3.6 to 2.5); the stereo rig's
+# reliable SIFT poses, from 0.69 / 4.1 degrees to 0.31 / 0.62; where matches are noisy (SIFT on a
+# real drive: 1.79 and 1.82 degrees) the loose run keeps winning.
+RANSAC_THRESHOLD_STEPS = (1.0, 0.5, 0.25)
 # Corner tracking (:func:`track_corners`): the most corners tracked, and how near its corner a track
 # tracked back must end: one that comes back elsewhere has slid along an edge or into an occlusion.
 TRACKED_CORNERS = 3000
@@ -200,6 +209,10 @@ def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px:
         K: ``(fx, fy, cx, cy)`` or ``[3, 3]`` for both; threshold_px: RANSAC's epipolar distance;
         matcher: the name the result carries (:attr:`FivePointPose.matcher`).
 
+    RANSAC runs at each of :data:`RANSAC_THRESHOLD_STEPS` times ``threshold_px``; the essential
+    matrix with the lowest :func:`robust_epipolar_cost` wins, and its inliers are the matches within
+    ``threshold_px`` of it (Sampson distance) in front of both cameras.
+
     Returns:
         :class:`FivePointPose` with ``matches = M`` (``pose`` None when RANSAC finds no model).
 
@@ -214,22 +227,91 @@ def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px:
     failed = FivePointPose(None, len(p0), 0, matcher=matcher)
     if len(p0) < 5:
         return failed
-    try:
-        E, mask = cv2.findEssentialMat(p0, p1, Km, method=getattr(cv2, ESSENTIAL_METHOD), prob=0.999,
-                                       threshold=threshold_px)
-    except cv2.error:  # a degenerate sample set (all matches on a line or a point) fails inside the solver
+    best, best_cost = None, math.inf
+    for step in RANSAC_THRESHOLD_STEPS:  # the tighter runs find the pose that precise matches pin down
+        try:
+            E, _ = cv2.findEssentialMat(p0, p1, Km, method=getattr(cv2, ESSENTIAL_METHOD), prob=0.999,
+                                        threshold=step * threshold_px)
+        except cv2.error:  # a degenerate sample set (all matches on a line or a point) fails inside the solver
+            continue
+        if E is None or E.shape[0] < 3 or E.shape[1] != 3:
+            continue
+        E = E[:3]  # several solutions stacked: the first
+        cost = robust_epipolar_cost(p0, p1, E, Km, threshold_px / 2)
+        if cost < best_cost:
+            best, best_cost = E, cost
+    if best is None:
         return failed
-    if E is None or E.shape != (3, 3):  # several solutions stacked, or none: keep the first or give up
-        if E is None or E.shape[0] < 3:
-            return failed
-        E = E[:3]
-    # the cheirality check counts the inliers in front of both cameras; OpenCV's default also drops
-    # those further than 50 baselines (a long lens, or a short step of a car: most of the scene)
-    inliers, R, t, mask, _ = cv2.recoverPose(E, p0, p1, Km, distanceThresh=CHEIRALITY_DISTANCE, mask=mask)
+    # the inliers: within threshold_px of the winner's epipolar lines, and in front of both cameras
+    # (the cheirality check; OpenCV's default also drops those further than 50 baselines: a long
+    # lens, or a short step of a car, most of the scene)
+    mask = (sampson_distance(p0, p1, _fundamental(best, Km)) < threshold_px).astype(np.uint8)[:, None]
+    inliers, R, t, mask, _ = cv2.recoverPose(best, p0, p1, Km, distanceThresh=CHEIRALITY_DISTANCE, mask=mask)
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = R, t[:, 0] / max(np.linalg.norm(t), 1e-12)
     keep = mask.ravel() > 0
     return FivePointPose(pose, len(p0), int(inliers), p0[keep], p1[keep], matcher=matcher)
+
+
+def _fundamental(E: np.ndarray, Km: np.ndarray) -> np.ndarray:
+    Ki = np.linalg.inv(Km)
+    return Ki.T @ E @ Ki
+
+
+def sampson_distance(points0: np.ndarray, points1: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Sampson distance in pixels of each match to the epipolar geometry of a fundamental matrix.
+
+    The first-order distance of the match ``(p0, p1)`` to the nearest pair that satisfies
+    ``p1^T F p0 = 0`` exactly (Hartley & Zisserman, eq. 11.9).
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates (x, y); F: ``[3, 3]``, any scale.
+
+    Returns:
+        ``[M]`` distances in pixels (NaN for every match where ``F`` is zero).
+
+    Example:
+        >>> F = np.array([[0.0, 0, 0], [0, 0, -1], [0, 1, 0]])     # a rectified pair: same rows
+        >>> sampson_distance(np.array([[5.0, 10.0]]), np.array([[2.0, 12.0]]), F).round(4)
+        array([1.4142])
+    """
+    F = np.asarray(F, np.float64)
+    if not np.abs(F).max() > 0:
+        return np.full(len(points0), np.nan)
+    x0 = np.c_[points0, np.ones(len(points0))]
+    x1 = np.c_[points1, np.ones(len(points1))]
+    Fx0, Ftx1 = x0 @ F.T, x1 @ F
+    num = np.sum(x1 * Fx0, 1) ** 2
+    den = Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2
+    return np.sqrt(num / np.maximum(den, 1e-30))
+
+
+def sampson_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K) -> np.ndarray:
+    """Sampson distance in pixels of each match to the epipolar geometry of ``pose``.
+
+    :func:`sampson_distance` with ``F = K^-T [t]x R K^-1``; the translation's length does not matter.
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates; pose: ``[4, 4]`` (``x1 = R x0 + t``);
+        K: ``(fx, fy, cx, cy)`` or ``[3, 3]``.
+
+    Returns:
+        ``[M]`` distances in pixels (NaN for every match where ``t`` is zero: no epipolar geometry).
+    """
+    R, t = np.asarray(pose, dtype=np.float64)[:3, :3], np.asarray(pose, dtype=np.float64)[:3, 3]
+    n = np.linalg.norm(t)
+    if n < 1e-12:
+        return np.full(len(points0), np.nan)
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) / n
+    return sampson_distance(points0, points1, _fundamental(tx @ R, _camera_matrix(K)))
+
+
+def robust_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, scale_px: float) -> float:
+    """Cauchy's robust cost ``sum log(1 + (d / scale_px)^2)`` of the matches' Sampson distances ``d``
+    (:func:`sampson_distance`) to an essential matrix ``E`` (``[3, 3]``, for cameras ``K``): lower
+    is a better fit; an outlier adds a few units however far it lies, an inlier almost nothing."""
+    d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
+    return float(np.sum(np.log1p((d / scale_px) ** 2))) if np.isfinite(d).all() else math.inf
 
 
 def track_corners(image0, image1, corners: int = TRACKED_CORNERS,

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from .._checks import check_shape
-from ..eval.classical import _camera_matrix, five_point_pose, sift_features, tracked_pose
+from ..eval.classical import _camera_matrix, five_point_pose, sampson_error, sift_features, tracked_pose
 
 # A refined pose is kept while the five-point inliers' median Sampson error under it stays within
 # this factor of the five-point pose's own (or within REFINED_FLOOR_PX): beyond, the alignment has
@@ -314,36 +314,6 @@ def five_point_clip(frames: torch.Tensor, intrinsics: torch.Tensor, depth: torch
         out.append(g.to(device=poses.device, dtype=poses.dtype))
         rows.append(r)
     return torch.stack(out), rows
-
-
-def sampson_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K) -> np.ndarray:
-    """Sampson distance in pixels of each match to the epipolar geometry of ``pose``.
-
-    The first-order distance of the match ``(p0, p1)`` to the nearest pair that satisfies
-    ``p1^T F p0 = 0`` exactly, with ``F = K^-T [t]x R K^-1`` (Hartley & Zisserman, eq. 11.9);
-    the translation's length does not matter.
-
-    Args:
-        points0, points1: ``[M, 2]`` pixel coordinates; pose: ``[4, 4]`` (``x1 = R x0 + t``);
-        K: ``(fx, fy, cx, cy)`` or ``[3, 3]``.
-
-    Returns:
-        ``[M]`` distances in pixels (NaN for every match where ``t`` is zero: no epipolar geometry).
-    """
-    Km = _camera_matrix(K)
-    R, t = np.asarray(pose, dtype=np.float64)[:3, :3], np.asarray(pose, dtype=np.float64)[:3, 3]
-    n = np.linalg.norm(t)
-    if n < 1e-12:
-        return np.full(len(points0), np.nan)
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) / n
-    Ki = np.linalg.inv(Km)
-    F = Ki.T @ tx @ R @ Ki
-    x0 = np.c_[points0, np.ones(len(points0))]
-    x1 = np.c_[points1, np.ones(len(points1))]
-    Fx0, Ftx1 = x0 @ F.T, x1 @ F
-    num = np.sum(x1 * Fx0, 1) ** 2
-    den = Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2
-    return np.sqrt(num / np.maximum(den, 1e-30))
 
 
 def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[list[dict]]) -> torch.Tensor:

@@ -305,6 +305,7 @@ def test_a_camera_that_hardly_moves_keeps_the_network_translation_or_pose():
     pose takes the five-point rotation and the network's translation. A 2 mm step (0.3 px): the
     frames are as good as the same, and the network's pose stays whole."""
     from deepv2cd.models import five_point
+    from deepv2cd.models.five_point import translation_flow
 
     rng = np.random.default_rng(3)
     textures = [_texture(rng) for _ in PLANES]
@@ -318,14 +319,80 @@ def test_a_camera_that_hardly_moves_keeps_the_network_translation_or_pose():
         poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
         row = rows[0]
         assert row["inliers"] >= 100 and row["translation_flow_px"] < five_point.MIN_TRANSLATION_FLOW_PX, row
-        assert row["used"] is used and not row["translation"] and "matches" not in row, row
+        assert row["used"] is used and not row["translation"], row
         if used:
             assert row["flow_px"] >= five_point.MIN_FLOW_PX
             assert rotation_deg(truth, poses[1].double().numpy()) < 0.2  # the network's is off by 0.03
             assert not torch.equal(poses[1, :3, :3], network[1, :3, :3])
-            assert torch.equal(poses[1, :3, 3], network[1, :3, 3])
+            # the network's direction, no longer than the network's nor than the inliers show
+            t, t_net = poses[1, :3, 3].double(), network[1, :3, 3].double()
+            assert torch.allclose(t / t.norm(), t_net / t_net.norm()) and t.norm() <= t_net.norm() + 1e-9
+            m = row["matches"]
+            assert m.depth is not None and len(m.depth) == len(m.points0)
+            shown = translation_flow(m.points0, poses[1].double().numpy(), K, m.depth)
+            assert shown <= row["translation_flow_px"] + 0.01
         else:
-            assert row["flow_px"] < five_point.MIN_FLOW_PX and torch.equal(poses, network)
+            assert row["flow_px"] < five_point.MIN_FLOW_PX and torch.equal(poses, network) and "matches" not in row
+
+
+def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_holds_its_rotation():
+    """A camera held still (a 2 mm step and a small turn) whose network pose says it stepped 5 cm:
+    the five-point rotation comes with that direction shortened until it moves the inliers, through
+    the depth, no more than they move once the rotation is out. A refinement that then trades
+    rotation for translation (0.5 degrees for 4 cm) reprojects the inliers pixels off and reverts;
+    one that stays near the truth is kept."""
+    from deepv2cd.models.five_point import ROTATION_ONLY_SLACK_PX, reprojection_error, translation_flow
+
+    rng = np.random.default_rng(3)
+    textures = [_texture(rng) for _ in PLANES]
+    key, depth = render(np.eye(4), textures)
+    truth = _pose((0.0, 0.005, 0.0), (0.002, 0.0, 0.0))
+    other, _ = render(truth, textures)
+    network = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    network[1] = torch.from_numpy(_pose((0.0, 0.012, 0.0), (0.05, 0.0, 0.0)))
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    row = rows[0]
+    assert row["used"] and not row["translation"], row
+    g = poses[1].numpy()
+    assert rotation_deg(truth, g) < 0.05
+    direction = g[:3, 3] / np.linalg.norm(g[:3, 3])
+    assert np.allclose(direction, network[1, :3, 3].numpy() / 0.05)  # the network's direction ...
+    m = row["matches"]
+    shown = translation_flow(m.points0, g, K, m.depth)
+    assert shown == pytest.approx(row["translation_flow_px"], abs=0.01)  # ... as long as the inliers show
+    assert np.linalg.norm(g[:3, 3]) < 0.01
+    # the depth carried is the network's (here the true one) at the inliers
+    x, y = np.rint(m.points0).astype(int).T
+    np.testing.assert_allclose(m.depth, depth[y, x])
+
+    start = poses[None].clone()
+    drifted = _pose((0.0, 0.005 + math.radians(0.5), 0.0), (-0.04, 0.0, 0.0))  # the turn traded for a step
+    near = _pose((0.0, 0.0051, 0.0), (0.003, 0.0, 0.0))
+    for refined_pose, kept in ((drifted, False), (near, True)):
+        refined = start.clone()
+        refined[0, 1] = torch.from_numpy(refined_pose) * torch.tensor([1.0, 1, 1, 100.0]).double()  # in cm
+        refined[0, 1, 3, 3] = 1.0
+        out = keep_consistent(refined, start * torch.tensor([1.0, 1, 1, 100.0]).double(), [rows], depth_scale=100.0)
+        error = float(np.median(reprojection_error(m.points0, m.points1, refined_pose, K, m.depth)))
+        assert (error <= 1.25 * m.median_px + ROTATION_ONLY_SLACK_PX) is kept and row["refined"] is kept, error
+        assert torch.equal(out[0, 1], refined[0, 1] if kept else start[0, 1] * torch.tensor([1.0, 1, 1, 100.0]))
+
+
+def test_reprojection_error_and_translation_flow_closed_form():
+    from deepv2cd.models.five_point import reprojection_error, translation_flow
+
+    g = _pose((0.0, 0.0, 0.0), (-0.5, 0.0, 0.0))  # half a metre to the right: x moves by fx * 0.5 / z
+    p0 = np.array([[161.0, 118.0], [200.0, 100.0]])
+    z = np.array([2.0, 5.0])
+    shift = K[0] * 0.5 / z
+    p1 = p0 - np.c_[shift, np.zeros(2)] + np.array([[0.0, 3.0], [4.0, 0.0]])
+    np.testing.assert_allclose(reprojection_error(p0, p1, g, K, z), [3.0, 4.0], atol=1e-9)
+    assert translation_flow(p0, g, K, z) == pytest.approx(np.median(shift))
+    turn = _pose((0.0, 0.1, 0.0), (0.0, 0.0, 0.0))
+    assert translation_flow(p0, turn, K, z) == pytest.approx(0.0, abs=1e-12)
+    behind = _pose((0.0, 0.0, 0.0), (0.0, 0.0, -10.0))
+    assert np.isinf(reprojection_error(p0, p1, behind, K, z)).all() and translation_flow(p0, behind, K, z) == 0.0
 
 
 def test_inlier_flow_takes_the_rotation_out():

@@ -355,7 +355,7 @@ class DeepV2cD(nn.Module):
                     final = self._refine(ref_clip, d, final, ref_K, PhotometricRefinement(),
                                          extra_levels(tuple(ref_clip.shape[-2:]), net_size))
                     if five_point is not None:  # a refined pose must still fit the five-point matches
-                        final = keep_consistent(final, start, five_point)
+                        final = keep_consistent(final, start, five_point, self.config.depth_scale)
                     if self.config.depth_after_refinement:  # the depth of the poses returned
                         d = self._final_depth(net_clip, final, net_K, precision)
         finally:

@@ -42,6 +42,14 @@ from ..eval.classical import _camera_matrix, five_point_pose, sampson_error, sif
 # 0.045 / 0.59); this factor keeps those.
 REFINED_FACTOR = 1.25
 REFINED_FLOOR_PX = 0.05
+# A rotation-only neighbour (below MIN_TRANSLATION_FLOW_PX) has no epipolar geometry to hold it
+# to: its refined pose is held to its inliers through the network's depth instead (their median
+# reprojection error, :func:`reprojection_error`), within REFINED_FACTOR times the five-point
+# pose's plus this many pixels, the translation flow that makes a row rotation-only. On 13 such
+# SynthRoom pairs of a camera held still (1-4 mm steps) the refinement took 4 from 0.04 to
+# 0.36-0.49 degrees of rotation error and 3-4 cm of translation, which reprojects the inliers
+# 2.9-3.7 px off; the refinements that held reproject them within 0.35-0.78 px.
+ROTATION_ONLY_SLACK_PX = 0.5
 
 # The inliers must move by at least this much (median, pixels of the matched frames): below, the
 # frames are as good as the same and the network's poses are kept. Down to here the rotation holds:
@@ -97,13 +105,17 @@ class Matches:
 
     Attributes:
         points0, points1: ``[M, 2]`` pixels in the keyframe and the neighbour; K: ``[4]`` for them;
-        median_px: their median Sampson error under the five-point pose (:func:`sampson_error`).
+        median_px: their median Sampson error under the five-point pose (:func:`sampson_error`),
+            or where ``depth`` is given (a rotation-only pose) their median reprojection error
+            through it (:func:`reprojection_error`).
+        depth: ``[M]`` the network's keyframe depth at ``points0`` in metres, or None.
     """
 
     points0: np.ndarray
     points1: np.ndarray
     K: np.ndarray
     median_px: float
+    depth: np.ndarray | None = None
 
 
 def triangulate_keyframe_depth(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray,
@@ -166,16 +178,20 @@ def depth_agreement(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, 
         1.65 either way). Both None where the scale is.
     """
     z, parallax = triangulate_keyframe_depth(points0, points1, pose, K)
-    H, W = depth.shape
-    x = np.clip(np.rint(points0[:, 0]).astype(int), 0, W - 1)
-    y = np.clip(np.rint(points0[:, 1]).astype(int), 0, H - 1)
-    d = depth[y, x]
+    d = depth_at(points0, depth)
     ok = (z > 0) & (parallax >= MIN_PARALLAX_DEG) & np.isfinite(d) & (d > 0)
     if ok.sum() < MIN_SCALE_POINTS:
         return None, None
     ratio = d[ok] / z[ok]
     log_ratio = np.log(ratio)
     return float(np.median(ratio)), float(np.median(np.abs(log_ratio - np.median(log_ratio))))
+
+
+def depth_at(points: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """``depth`` (``[H, W]``) at the pixels nearest ``points`` (``[M, 2]``, x, y; clipped to the map)."""
+    H, W = depth.shape
+    x = np.clip(np.rint(points[:, 0]).astype(int), 0, W - 1)
+    return depth[np.clip(np.rint(points[:, 1]).astype(int), 0, H - 1), x]
 
 
 def inlier_flow(ref, K) -> tuple[float, float]:
@@ -186,6 +202,48 @@ def inlier_flow(ref, K) -> tuple[float, float]:
     turned = np.c_[ref.points0, np.ones(len(ref.points0))] @ (Km @ ref.pose[:3, :3] @ np.linalg.inv(Km)).T
     moved = np.linalg.norm(ref.points1 - turned[:, :2] / turned[:, 2:], axis=1)
     return float(np.median(observed)), float(np.median(moved))
+
+
+def _backproject(points0: np.ndarray, Km: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    return (np.c_[points0, np.ones(len(points0))] @ np.linalg.inv(Km).T) * np.asarray(depth, np.float64)[:, None]
+
+
+def reprojection_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K,
+                       depth: np.ndarray) -> np.ndarray:
+    """Pixel distance of each match's second point from its first, moved by ``pose`` at ``depth``.
+
+    Args:
+        points0, points1: ``[M, 2]`` pixel coordinates; pose: ``[4, 4]`` (``x1 = R x0 + t``, ``t``
+            in the unit of ``depth``); K: ``(fx, fy, cx, cy)`` or ``[3, 3]``; depth: ``[M]`` the
+            first camera's depth at ``points0``.
+
+    Returns:
+        ``[M]`` distances in pixels (infinite for points the pose moves behind the camera).
+
+    Example:
+        >>> g = np.eye(4); g[0, 3] = -1.0                       # the second camera 1 m to the right
+        >>> reprojection_error(np.array([[60.0, 50.0]]), np.array([[10.0, 53.0]]), g,
+        ...                    (100.0, 100.0, 60.0, 50.0), np.array([2.0]))
+        array([3.])
+    """
+    Km = _camera_matrix(K)
+    seen = (_backproject(points0, Km, depth) @ np.asarray(pose)[:3, :3].T + np.asarray(pose)[:3, 3]) @ Km.T
+    ahead = seen[:, 2] > 1e-12
+    error = np.full(len(points0), np.inf)
+    error[ahead] = np.linalg.norm(points1[ahead] - seen[ahead, :2] / seen[ahead, 2:], axis=1)
+    return error
+
+
+def translation_flow(points0: np.ndarray, pose: np.ndarray, K, depth: np.ndarray) -> float:
+    """Median pixel displacement that ``pose``'s translation adds to its rotation's at ``points0``,
+    at ``depth`` (``[M]``, the translation's unit); 0 where no point stays in front."""
+    Km = _camera_matrix(K)
+    turned = _backproject(points0, Km, depth) @ np.asarray(pose)[:3, :3].T
+    a, b = turned @ Km.T, (turned + np.asarray(pose)[:3, 3]) @ Km.T
+    ok = (a[:, 2] > 1e-12) & (b[:, 2] > 1e-12)
+    if not ok.any():
+        return 0.0
+    return float(np.median(np.linalg.norm(a[ok, :2] / a[ok, 2:] - b[ok, :2] / b[ok, 2:], axis=1)))
 
 
 def usable(ref, flow_px: float, translation_flow_px: float) -> bool:
@@ -215,17 +273,19 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         ``network_poses``' dtype, and one row per neighbour: ``frame``, ``used`` (the five-point
         pose taken), ``translation`` (its translation's direction taken too: the inliers move by
         :data:`MIN_TRANSLATION_FLOW_PX` or more once the rotation is out; else the rotation comes
-        with the network's translation), ``matcher`` (``"sift"``, or ``"tracks"`` where the SIFT
-        pose was not :func:`usable`, or its depths spread over :data:`MAX_DEPTH_SPREAD`, and the
-        tracked corners' pose was usable (and agreed), on frames of :data:`MIN_TRACKING_PIXELS` or
-        more), ``inliers``, ``inlier_ratio``, ``flow_px`` and
-        ``translation_flow_px`` (the inliers' median displacement, and without the five-point
+        with the network's translation; a length taken from the network is shortened where it
+        would move the inliers, through the network's depth, by more than they move once the
+        rotation is out: :func:`translation_flow`), ``matcher``
+        (``"sift"``, or ``"tracks"`` where the SIFT pose was not :func:`usable`, or its depths
+        spread over :data:`MAX_DEPTH_SPREAD`, and the tracked corners' pose was usable (and
+        agreed), on frames of :data:`MIN_TRACKING_PIXELS` or more), ``inliers``, ``inlier_ratio``,
+        ``flow_px`` and ``translation_flow_px`` (the inliers' median displacement, and without the five-point
         rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
         :data:`MAX_FLOW_GAIN`), ``depth_spread`` (:func:`depth_agreement`; None where no scale was
         fitted) and ``scale`` (metres per unit of the five-point translation; None where the
         network's length was kept: too little parallax, or no translation taken); rows used also hold
-        their inlier ``matches`` where the translation is taken (:class:`Matches`, for
-        :func:`keep_consistent`).
+        their inlier ``matches`` (:class:`Matches`, for :func:`keep_consistent`; rotation-only ones
+        with the network's depth at them).
     """
     n = images.shape[0]
     if images.dim() != 4 or images.shape[1] != 3:
@@ -275,13 +335,24 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
         else:  # the direction is ill-conditioned: the rotation, with the network's translation
             g[:3, 3] = net[j, :3, 3]
+        z = depth_at(ref.points0, d)
+        seen = np.isfinite(z) & (z > 0)
+        if scale is None and seen.any():  # a length the matches did not fix: no longer than they show,
+            shown = translation_flow(ref.points0[seen], g.numpy(), K, z[seen])  # through the network's depth
+            if shown > moved:  # (the inliers move by `moved` px once the rotation is out)
+                g[:3, 3] *= moved / shown
         if not bool(torch.isfinite(g).all()):
             continue
         poses[j], row["used"], row["translation"] = g, True, translation
         row["scale"] = None if scale is None else round(scale, 6)
-        if translation:  # held to the matches after the refinement; with the network's translation, not
+        # held to the matches after the refinement: by their epipolar geometry, or through the depth
+        if translation:
             row["matches"] = Matches(ref.points0, ref.points1, K.numpy(),
                                      float(np.median(sampson_error(ref.points0, ref.points1, ref.pose, K))))
+        elif seen.sum() >= MIN_SCALE_POINTS:
+            p0, p1 = ref.points0[seen], ref.points1[seen]
+            row["matches"] = Matches(p0, p1, K.numpy(), float(np.median(reprojection_error(p0, p1, g.numpy(), K,
+                                                                                              z[seen]))), z[seen])
     return poses.to(network_poses.dtype), rows
 
 
@@ -316,16 +387,20 @@ def five_point_clip(frames: torch.Tensor, intrinsics: torch.Tensor, depth: torch
     return torch.stack(out), rows
 
 
-def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[list[dict]]) -> torch.Tensor:
+def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[list[dict]],
+                    depth_scale: float = 1.0) -> torch.Tensor:
     """The refined poses, except where they left the five-point matches' geometry: those revert.
 
     A neighbour whose five-point pose was used keeps its refined pose while the median Sampson
     error of its inlier matches under it is at most ``max(REFINED_FACTOR x`` the five-point
-    pose's own ``, REFINED_FLOOR_PX)``; else it gets the five-point pose back. Each row gets
-    ``refined``: True (kept), False (reverted), None (not a five-point pose).
+    pose's own ``, REFINED_FLOOR_PX)``; a rotation-only one (its matches carry the network's depth)
+    while their median reprojection error through that depth is at most ``REFINED_FACTOR x`` the
+    five-point pose's ``+ ROTATION_ONLY_SLACK_PX``. Else it gets the five-point pose back. Each row
+    gets ``refined``: True (kept), False (reverted), None (not a five-point pose).
 
     Args:
-        refined, five_point: ``[B, N, 4, 4]`` keyframe first, relative to the keyframe (any unit).
+        refined, five_point: ``[B, N, 4, 4]`` keyframe first, relative to the keyframe, translations
+            in ``depth_scale`` times metres (:func:`five_point_clip`'s unit).
         rows: :func:`five_point_clip`'s rows, updated in place.
 
     Returns:
@@ -340,8 +415,14 @@ def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[
                 continue
             j = row["frame"]
             g = refined[b, j].detach().double().cpu().numpy()
-            error = float(np.median(sampson_error(m.points0, m.points1, g, m.K)))
-            row["refined"] = bool(error <= max(REFINED_FACTOR * m.median_px, REFINED_FLOOR_PX))
+            if m.depth is None:
+                error = float(np.median(sampson_error(m.points0, m.points1, g, m.K)))
+                row["refined"] = bool(error <= max(REFINED_FACTOR * m.median_px, REFINED_FLOOR_PX))
+            else:
+                g = g.copy()  # the refined tensor's own memory where it is float64 on the CPU
+                g[:3, 3] /= depth_scale
+                error = float(np.median(reprojection_error(m.points0, m.points1, g, m.K, m.depth)))
+                row["refined"] = bool(error <= REFINED_FACTOR * m.median_px + ROTATION_ONLY_SLACK_PX)
             if not row["refined"]:
                 out[b, j] = five_point[b, j]
     return out

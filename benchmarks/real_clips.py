@@ -93,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         except FileNotFoundError as exc:
             print(f"{exc} (or pass --untrained for a smoke test)", file=sys.stderr)
             return 2
-        model, weights = DeepV2cD.from_pretrained(path), str(path)
+        model = DeepV2cD.from_pretrained(path)
+        resolved = Path(path).resolve()  # recorded relative to the repository where it lies inside
+        weights = str(resolved.relative_to(ROOT)) if resolved.is_relative_to(ROOT) else str(path)
 
     results = {}
     print(f"weights: {weights}; model input {model.config.height} x {model.config.width}")

@@ -60,8 +60,8 @@ ESSENTIAL_METHOD = "USAC_ACCURATE"
 # corners to about 0.1): within that pixel a wrong turn traded for a wrong translation keeps as many
 # matches as the right pose, and RANSAC stops there. On 66 SynthRoom pairs the tracked poses' mean
 # translation direction error goes from 11.1 to 9.8 degrees (median 3.6 to 2.5); the stereo rig's
-# reliable SIFT poses, from 0.69 / 4.1 degrees to 0.31 / 0.62; where matches are noisy (SIFT on a
-# real drive: 1.79 and 1.82 degrees) the loose run keeps winning.
+# reliable SIFT poses, from 0.69 / 4.1 degrees to 0.31 / 0.62. Where matches are coarser (SIFT on
+# the real traffic drive) little changes: 1.79 degrees of direction error before, 1.82 after.
 RANSAC_THRESHOLD_STEPS = (1.0, 0.5, 0.25)
 # Corner tracking (:func:`track_corners`): the most corners tracked, and how near its corner a track
 # tracked back must end: one that comes back elsewhere has slid along an edge or into an occlusion.

@@ -48,7 +48,7 @@ REFINED_FLOOR_PX = 0.05
 # pose's plus this many pixels, the translation flow that makes a row rotation-only. On 13 such
 # SynthRoom pairs of a camera held still (1-4 mm steps) the refinement took 4 from 0.04 to
 # 0.36-0.49 degrees of rotation error and 3-4 cm of translation, which reprojects the inliers
-# 2.9-3.7 px off; the refinements that held reproject them within 0.35-0.78 px.
+# 2.9-3.7 px off; the other refinements reproject them 0.35-0.95 px off.
 ROTATION_ONLY_SLACK_PX = 0.5
 
 # The inliers must move by at least this much (median, pixels of the matched frames): below, the

@@ -43,20 +43,52 @@ def test_five_point_pose_recovers_the_true_relative_pose(drive_clips, solver):
             assert direction_deg(truth, ref.pose) < 6.0
 
 
-def test_tracked_corners_follow_a_known_shift():
+def _shifted_texture(shift, gain: float = 1.0, offset: float = 0.0):
     import cv2
 
     rng = np.random.default_rng(0)
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)), (0, 0), 2.0)
-    texture = 255 * (texture - texture.min()) / np.ptp(texture)
-    shift = np.array([3.25, -1.5])
+    texture = 200 * (texture - texture.min()) / np.ptp(texture) + 20
     moved = cv2.warpAffine(texture, np.float64([[1, 0, shift[0]], [0, 1, shift[1]]]), (320, 240),
                            flags=cv2.INTER_CUBIC)
-    p0, p1 = track_corners(np.uint8(np.rint(texture)), np.uint8(np.rint(np.clip(moved, 0, 255))))
+    return np.uint8(np.rint(texture)), np.uint8(np.rint(np.clip(gain * moved + offset, 0, 255)))
+
+
+@pytest.mark.parametrize("gain, offset", [(1.0, 0.0), (1.25, 0.0), (0.7, 0.0), (1.0, 30.0), (0.8, -10.0)])
+def test_tracked_corners_follow_a_known_shift_through_a_change_of_exposure(gain, offset):
+    # brightness constancy breaks under a new exposure: without the neighbour's levels mapped onto the
+    # keyframe's, the tracks of these were 0.34-0.63 px off (median) where they are 0.05 px off
+    shift = np.array([3.25, -1.5])
+    key, other = _shifted_texture(shift, gain, offset)
+    p0, p1 = track_corners(key, other)
     inside = (p0[:, 0] > 8) & (p0[:, 0] < 308) & (p0[:, 1] > 8) & (p0[:, 1] < 228)
     assert inside.sum() > 500
     error = np.linalg.norm(p1[inside] - p0[inside] - shift, axis=1)
     assert np.median(error) < 0.05 and np.quantile(error, 0.95) < 0.2
+
+
+def test_exposure_changed_reads_the_levels_around_the_tracks_not_their_blur():
+    import cv2
+
+    from deepv2cd.eval.classical import exposure_changed, local_contrast
+
+    key, _ = _shifted_texture((0.0, 0.0))
+    rng = np.random.default_rng(1)
+    points = rng.uniform(10, 230, (400, 2))
+    assert not exposure_changed(key, key, points, points)
+    blurred = cv2.GaussianBlur(key, (0, 0), 2.0)  # motion blur changes the contrast, not the means
+    assert not exposure_changed(key, blurred, points, points)
+    for gain, offset in ((1.1, 0.0), (1.0, 8.0), (0.8, 10.0)):
+        changed = np.uint8(np.clip(gain * key.astype(float) + offset, 0, 255))
+        assert exposure_changed(key, changed, points, points), (gain, offset)
+        # the local contrast is the same whatever the exposure (to a grey level or two of rounding)
+        assert np.abs(local_contrast(changed).astype(int) - local_contrast(key)).max() <= 2
+    flat = np.full((240, 320), 128, np.uint8)
+    assert np.array_equal(local_contrast(flat), flat)
+
+
+def test_tracked_corners_bad_input():
+    p0, p1 = track_corners(*_shifted_texture((3.25, -1.5)))
     # no structure, no corners: no pose, and a clear error for frames of different sizes
     flat = np.full((120, 160), 128, np.uint8)
     assert tracked_pose(flat, flat, (100.0, 100.0, 80.0, 60.0)).pose is None

@@ -70,7 +70,7 @@ def test_tracked_corners_follow_a_known_shift_through_a_change_of_exposure(gain,
 def test_exposure_changed_reads_the_levels_around_the_tracks_not_their_blur():
     import cv2
 
-    from deepv2cd.eval.classical import exposure_changed, local_contrast
+    from deepv2cd.eval.tracking import exposure_changed, local_contrast
 
     key, _ = _shifted_texture((0.0, 0.0))
     rng = np.random.default_rng(1)

@@ -13,7 +13,7 @@ that moves with the camera: about 0.09 degrees against the lidar's on ``real_kit
 worse than identity poses there) and on blurred or textureless frames (few inliers). Each pair
 therefore carries its inlier count and ratio, and :attr:`FivePointPose.reliable` keeps only
 well-supported ones. On blurred video frames, where SIFT finds too few matches, corners tracked from
-one frame into the next (:func:`tracked_pose`) often still give a well-supported pose.
+one frame into the next (:func:`tracked_pose`, :mod:`.tracking`) often still give a well-supported pose.
 
 Needs OpenCV (``pip install opencv-python-headless``).
 
@@ -34,6 +34,9 @@ import numpy as np
 import torch
 
 from ..geometry import intrinsics_matrix, rotation_angle
+from ._opencv import grey_uint8 as _grey_uint8
+from ._opencv import need_cv2 as _need_cv2
+from .tracking import track_corners
 
 # A pair is trusted with at least this many RANSAC inliers making up at least this share of the
 # ratio-test matches: on the demo clips the KITTI pairs have 300-620 inliers at 84-90 %, the blurred
@@ -63,27 +66,6 @@ ESSENTIAL_METHOD = "USAC_ACCURATE"
 # reliable SIFT poses, from 0.69 / 4.1 degrees to 0.31 / 0.62. Where matches are coarser (SIFT on
 # the real traffic drive) little changes: 1.79 degrees of direction error before, 1.82 after.
 RANSAC_THRESHOLD_STEPS = (1.0, 0.5, 0.25)
-# Corner tracking (:func:`track_corners`): the most corners tracked, and how near its corner a track
-# tracked back must end: one that comes back elsewhere has slid along an edge or into an occlusion.
-TRACKED_CORNERS = 3000
-FORWARD_BACKWARD_PX = 0.5
-# A change of the grey levels around the tracks beyond this (the median difference, in grey levels;
-# the median ratio, off 1) is a change of exposure (:func:`exposure_changed`); with fewer tracks than
-# MIN_EXPOSURE_TRACKS it cannot be told, and the local contrasts are tracked too.
-EXPOSURE_TOLERANCE = (4.0, 0.04)
-MIN_EXPOSURE_TRACKS = 50
-# The neighbourhood (Gaussian, pixels) of :func:`local_contrast`, and the floor of its spread (a
-# share of the frame's mean spread: about 4 grey levels on SynthRoom's frames).
-LOCAL_CONTRAST_SIGMA = 7.0
-LOCAL_CONTRAST_FLOOR = 0.2
-
-
-def _need_cv2():
-    try:
-        import cv2
-    except ImportError:
-        raise ImportError("classical poses need OpenCV: pip install opencv-python-headless") from None
-    return cv2
 
 
 @dataclass(frozen=True)
@@ -121,20 +103,6 @@ class FivePointPose:
             return True
         return (self.matcher == "tracks" and self.inliers >= MIN_TRACKED_INLIERS
                 and self.inlier_ratio >= MIN_TRACKED_INLIER_RATIO)
-
-
-def _grey_uint8(image) -> np.ndarray:
-    """``[3, H, W]`` tensor in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8 array -> ``[H, W]`` uint8."""
-    a = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
-    if a.ndim == 3 and a.shape[0] == 3 and a.shape[-1] != 3:
-        a = a.transpose(1, 2, 0)
-    if a.ndim == 3:
-        if a.shape[-1] != 3:
-            raise ValueError(f"image: expected [3, H, W], [H, W, 3] or [H, W], got shape {list(a.shape)}")
-        a = a.astype(np.float64) @ np.array([0.299, 0.587, 0.114])
-    elif a.ndim != 2:
-        raise ValueError(f"image: expected [3, H, W], [H, W, 3] or [H, W], got shape {list(a.shape)}")
-    return np.clip(np.rint(a), 0, 255).astype(np.uint8)
 
 
 def _camera_matrix(K) -> np.ndarray:
@@ -321,111 +289,6 @@ def robust_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray
     is a better fit; an outlier adds a few units however far it lies, an inlier almost nothing."""
     d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
     return float(np.sum(np.log1p((d / scale_px) ** 2))) if np.isfinite(d).all() else math.inf
-
-
-def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
-                  forward_backward_px: float = FORWARD_BACKWARD_PX) -> tuple[np.ndarray, np.ndarray]:
-    """Corners of ``image0`` tracked into ``image1`` by pyramidal Lucas-Kanade, both ways.
-
-    Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) are tracked forward and the result tracked
-    back (``cv2.calcOpticalFlowPyrLK``, 5 pyramid levels: motions up to about 150 pixels); a track
-    is kept where it comes back within ``forward_backward_px`` of its corner and ends inside the
-    image. Tracking needs no descriptor, so it holds on the blurred and weakly textured frames of
-    hand-held video where SIFT finds too few matches (the ScanNet demo clip: 210-350 tracked inliers
-    against 17-34 SIFT inliers), but not across wide baselines or large changes of scale.
-
-    Args:
-        image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8, same size.
-        corners: the most corners taken in ``image0``.
-
-    Returns:
-        ``(points0 [M, 2], points1 [M, 2])`` float64 pixel coordinates (x, y).
-    """
-    cv2 = _need_cv2()
-    g0, g1 = _grey_uint8(image0), _grey_uint8(image1)
-    if g0.shape != g1.shape:
-        raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
-    start = cv2.goodFeaturesToTrack(g0, corners, 0.001, 5, blockSize=7)
-    if start is None:
-        none = np.zeros((0, 2))
-        return none, none
-    start = start.reshape(-1, 2).astype(np.float32)
-    p0, p1 = _lucas_kanade_both_ways(g0, g1, start, forward_backward_px)
-    # Lucas-Kanade assumes the grey levels stay: a new exposure biases the tracks (a gain of 1.25 by
-    # 0.34 px) or loses them (a gain of 0.7: all of a SynthRoom pair's). Where the grey levels around
-    # the tracks changed, or too few tracks are left to tell, the corners are tracked again between
-    # the frames' local contrasts, which an exposure leaves as they are, and the pass that keeps
-    # more tracks wins. Frames of one exposure keep the plain tracks, the finer on blurred frames.
-    if len(p0) < MIN_EXPOSURE_TRACKS or exposure_changed(g0, g1, p0, p1):
-        q0, q1 = _lucas_kanade_both_ways(local_contrast(g0), local_contrast(g1), start, forward_backward_px)
-        if len(q0) > len(p0):
-            p0, p1 = q0, q1
-    return p0, p1
-
-
-def exposure_changed(grey0: np.ndarray, grey1: np.ndarray, points0: np.ndarray, points1: np.ndarray,
-                     radius: int = 3) -> bool:
-    """Whether the mean grey level around matched points changed between two frames by more than
-    :data:`EXPOSURE_TOLERANCE` (median difference in grey levels, median ratio off 1): a change of
-    exposure. Blur leaves the means (not the contrast), so motion blur alone does not count.
-
-    Args:
-        grey0, grey1: ``[H, W]`` uint8; points0, points1: ``[M, 2]`` matched pixels (x, y);
-        radius: of the square neighbourhood averaged.
-    """
-    cv2 = _need_cv2()
-    means = []
-    for grey, points in ((grey0, points0), (grey1, points1)):
-        mean = cv2.blur(grey.astype(np.float32), (2 * radius + 1, 2 * radius + 1))
-        H, W = grey.shape
-        x = np.clip(np.rint(points[:, 0]).astype(int), 0, W - 1)
-        means.append(mean[np.clip(np.rint(points[:, 1]).astype(int), 0, H - 1), x].astype(np.float64))
-    m0, m1 = means
-    lit = m0 > 8.0  # dark pixels say little of a gain
-    shift = float(np.median(m1 - m0))
-    ratio = float(np.median(m1[lit] / m0[lit])) if lit.any() else 1.0
-    return abs(shift) > EXPOSURE_TOLERANCE[0] or abs(ratio - 1.0) > EXPOSURE_TOLERANCE[1]
-
-
-def local_contrast(grey: np.ndarray, sigma: float = LOCAL_CONTRAST_SIGMA,
-                   floor: float = LOCAL_CONTRAST_FLOOR) -> np.ndarray:
-    """Each pixel less its neighbourhood's mean, over the neighbourhood's standard deviation (plus
-    ``floor`` times the frame's mean of it, so that flat regions stay flat), as uint8 around 128: a
-    gain and an offset of the grey levels leave it as it is.
-
-    Args:
-        grey: ``[H, W]`` uint8; sigma: the Gaussian neighbourhood's standard deviation in pixels.
-
-    Returns:
-        ``[H, W]`` uint8.
-
-    Example:
-        >>> g = np.uint8(np.random.default_rng(0).uniform(40, 160, (64, 64)))
-        >>> brighter = np.uint8(1.5 * g.astype(float) + 10)
-        >>> int(np.abs(local_contrast(brighter).astype(int) - local_contrast(g)).max()) <= 4
-        True
-    """
-    cv2 = _need_cv2()
-    x = grey.astype(np.float32)
-    mean = cv2.GaussianBlur(x, (0, 0), sigma)
-    spread = np.sqrt(np.maximum(cv2.GaussianBlur(x * x, (0, 0), sigma) - mean * mean, 0.0))
-    scale = 48.0 / (spread + floor * float(spread.mean()) + 1e-6)
-    return np.clip(128.0 + (x - mean) * scale, 0, 255).round().astype(np.uint8)
-
-
-def _lucas_kanade_both_ways(g0: np.ndarray, g1: np.ndarray, start: np.ndarray,
-                            forward_backward_px: float) -> tuple[np.ndarray, np.ndarray]:
-    cv2 = _need_cv2()
-    lk = {"winSize": (21, 21), "maxLevel": 4,
-          "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
-    ahead, found, _ = cv2.calcOpticalFlowPyrLK(g0, g1, start, None, **lk)
-    back, found_back, _ = cv2.calcOpticalFlowPyrLK(g1, g0, ahead, None, **lk)
-    p0, p1 = start.astype(np.float64), ahead.reshape(-1, 2).astype(np.float64)
-    H, W = g0.shape
-    keep = ((found.ravel() == 1) & (found_back.ravel() == 1)
-            & (np.linalg.norm(back.reshape(-1, 2) - start, axis=1) < forward_backward_px)
-            & (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1))
-    return p0[keep], p1[keep]
 
 
 def tracked_pose(image0, image1, K, threshold_px: float = 1.0, **options) -> FivePointPose:

@@ -204,8 +204,13 @@ def inlier_flow(ref, K) -> tuple[float, float]:
     return float(np.median(observed)), float(np.median(moved))
 
 
-def _backproject(points0: np.ndarray, Km: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    return (np.c_[points0, np.ones(len(points0))] @ np.linalg.inv(Km).T) * np.asarray(depth, np.float64)[:, None]
+def _project(points0: np.ndarray, pose: np.ndarray, Km: np.ndarray,
+             depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``pose`` moves the pixels ``points0`` at ``depth``: ``(pixels [M, 2], in front [M])``."""
+    X = (np.c_[points0, np.ones(len(points0))] @ np.linalg.inv(Km).T) * np.asarray(depth, np.float64)[:, None]
+    seen = (X @ np.asarray(pose)[:3, :3].T + np.asarray(pose)[:3, 3]) @ Km.T
+    ahead = seen[:, 2] > 1e-12
+    return seen[:, :2] / np.where(ahead, seen[:, 2], 1.0)[:, None], ahead
 
 
 def reprojection_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K,
@@ -226,24 +231,19 @@ def reprojection_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarra
         ...                    (100.0, 100.0, 60.0, 50.0), np.array([2.0]))
         array([3.])
     """
-    Km = _camera_matrix(K)
-    seen = (_backproject(points0, Km, depth) @ np.asarray(pose)[:3, :3].T + np.asarray(pose)[:3, 3]) @ Km.T
-    ahead = seen[:, 2] > 1e-12
-    error = np.full(len(points0), np.inf)
-    error[ahead] = np.linalg.norm(points1[ahead] - seen[ahead, :2] / seen[ahead, 2:], axis=1)
-    return error
+    moved, ahead = _project(points0, pose, _camera_matrix(K), depth)
+    return np.where(ahead, np.linalg.norm(points1 - moved, axis=1), np.inf)
 
 
 def translation_flow(points0: np.ndarray, pose: np.ndarray, K, depth: np.ndarray) -> float:
     """Median pixel displacement that ``pose``'s translation adds to its rotation's at ``points0``,
     at ``depth`` (``[M]``, the translation's unit); 0 where no point stays in front."""
     Km = _camera_matrix(K)
-    turned = _backproject(points0, Km, depth) @ np.asarray(pose)[:3, :3].T
-    a, b = turned @ Km.T, (turned + np.asarray(pose)[:3, 3]) @ Km.T
-    ok = (a[:, 2] > 1e-12) & (b[:, 2] > 1e-12)
-    if not ok.any():
-        return 0.0
-    return float(np.median(np.linalg.norm(a[ok, :2] / a[ok, 2:] - b[ok, :2] / b[ok, 2:], axis=1)))
+    turn = np.eye(4)
+    turn[:3, :3] = np.asarray(pose)[:3, :3]
+    (a, a_ahead), (b, b_ahead) = _project(points0, turn, Km, depth), _project(points0, pose, Km, depth)
+    ok = a_ahead & b_ahead
+    return float(np.median(np.linalg.norm(a[ok] - b[ok], axis=1))) if ok.any() else 0.0
 
 
 def usable(ref, flow_px: float, translation_flow_px: float) -> bool:
@@ -335,11 +335,11 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
         else:  # the direction is ill-conditioned: the rotation, with the network's translation
             g[:3, 3] = net[j, :3, 3]
-        z = depth_at(ref.points0, d)
-        seen = np.isfinite(z) & (z > 0)
-        if scale is None and seen.any():  # a length the matches did not fix: no longer than they show,
-            shown = translation_flow(ref.points0[seen], g.numpy(), K, z[seen])  # through the network's depth
-            if shown > moved:  # (the inliers move by `moved` px once the rotation is out)
+        if scale is None:  # a length the matches did not fix (rotation-only rows among them): no longer
+            z = depth_at(ref.points0, d)  # than they show through the network's depth, where they move
+            seen = np.isfinite(z) & (z > 0)  # by `moved` px once the rotation is out
+            shown = translation_flow(ref.points0[seen], g.numpy(), K, z[seen]) if seen.any() else 0.0
+            if shown > moved:
                 g[:3, 3] *= moved / shown
         if not bool(torch.isfinite(g).all()):
             continue

@@ -225,3 +225,92 @@ def test_sampson_distance_and_the_robust_cost_closed_form():
     np.testing.assert_allclose(robust_epipolar_cost(p0, p1, E, K, 0.5), np.log1p((d / 0.5) ** 2).sum())
     assert robust_epipolar_cost(p0, p1, 3.0 * E, K, 0.5) == pytest.approx(robust_epipolar_cost(p0, p1, E, K, 0.5))
     assert np.isnan(sampson_distance(p0, p1, np.zeros((3, 3)))).all()
+
+
+def test_truncated_cost_and_the_selection_by_matcher_closed_form():
+    from deepv2cd.eval.classical import robust_epipolar_cost, sampson_distance, selection_cost, truncated_epipolar_cost
+
+    E = np.array([[0.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    K = np.eye(3)
+    p0 = np.array([[0.0, 0.0], [1.0, 2.0], [3.0, -1.0]])
+    p1 = p0 + np.array([[0.7, 0.0], [-0.2, 0.2], [4.0, 3.0]])  # 0, 0.2 and 3 px off their row
+    d = sampson_distance(p0, p1, E)
+    assert truncated_epipolar_cost(p0, p1, E, K, 0.25) == pytest.approx(d[1] ** 2 + 0.25 ** 2)
+    assert selection_cost(p0, p1, E, K, 1.0, "tracks") == pytest.approx(truncated_epipolar_cost(p0, p1, E, K, 0.25))
+    assert selection_cost(p0, p1, E, K, 1.0, "sift") == pytest.approx(robust_epipolar_cost(p0, p1, E, K, 0.5))
+    with pytest.raises(ValueError, match="matcher: expected one of"):
+        selection_cost(p0, p1, E, K, 1.0, "orb")
+    with pytest.raises(ValueError, match="matcher: expected one of"):
+        pose_from_matches(p0, p1, K, matcher="orb")
+
+
+def _walk_past_a_mover(seed: int, K=(525.0, 525.0, 319.5, 239.5), n: int = 1500, noise: float = 0.05):
+    """Tracks of a camera stepping 9 cm ahead (turning 0.5 degrees) past a person-sized block that
+    walks 4 cm: 30 % of the tracks, at 2 m, on the block."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    x, y, z = rng.uniform(0, 640, n), rng.uniform(0, 480, n), rng.uniform(1.5, 4.0, n)
+    mover = rng.random(n) < 0.3
+    m = int(mover.sum())
+    x[mover], y[mover], z[mover] = rng.uniform(120, 300, m), rng.uniform(40, 440, m), rng.uniform(1.9, 2.1, m)
+    X = np.stack([(x - K[2]) / K[0] * z, (y - K[3]) / K[1] * z, z], 1)
+    g = np.eye(4)
+    axis = rng.normal(size=3)
+    g[:3, :3] = cv2.Rodrigues(axis / np.linalg.norm(axis) * math.radians(0.5))[0]
+    step = np.array([0.0, 0.0, -1.0]) + rng.normal(0, 0.3, 3)
+    g[:3, 3] = step / np.linalg.norm(step) * 0.09
+    walk = rng.normal(size=3) * (1.0, 0.1, 0.3)
+    X[mover] += walk / np.linalg.norm(walk) * 0.04
+    Y = X @ g[:3, :3].T + g[:3, 3]
+    seen = np.stack([Y[:, 0] / Y[:, 2] * K[0] + K[2], Y[:, 1] / Y[:, 2] * K[1] + K[3]], 1)
+    p0 = np.stack([x, y], 1) + rng.normal(0, noise, (n, 2))
+    p1 = seen + rng.normal(0, noise, (n, 2))
+    inside = (seen[:, 0] > 0) & (seen[:, 0] < 640) & (seen[:, 1] > 0) & (seen[:, 1] < 480)
+    return p0[inside], p1[inside], g, K
+
+
+def test_tracks_of_a_walk_past_a_moving_person_give_the_camera_pose_not_a_blend():
+    # within 1 px a pose between the camera's and the walker's motion keeps more tracks than the
+    # truth (the static ones 0.4 px off, the walker's within); the tight truncated cost tracks are
+    # picked by holds to the static ones. Cauchy's cost (SIFT's) takes the blend on these scenes.
+    tracked, blended = [], []
+    for seed in range(12):
+        p0, p1, truth, K = _walk_past_a_mover(seed)
+        for matcher, errors in (("tracks", tracked), ("sift", blended)):
+            ref = pose_from_matches(p0, p1, K, matcher=matcher)
+            errors.append((rotation_deg(truth, ref.pose), direction_deg(ref.pose, truth)))
+    tracked, blended = np.array(tracked), np.array(blended)
+    assert tracked[:, 0].max() < 0.05 and tracked[:, 1].max() < 1.0, tracked.round(2)
+    assert blended[:, 1].max() > 10.0  # the scene is one that the other cost gets wrong
+
+
+def test_isotropy_of_the_grey_levels_closed_form():
+    from deepv2cd.eval.tracking import MIN_ISOTROPY, isotropy
+
+    # I = a x^2 + b y^2 about the point: the gradients (2 a x, 2 b y) are uncorrelated over the
+    # symmetric window, so the structure tensor's eigenvalues are in the ratio a^2 : b^2
+    y, x = np.mgrid[-40:41, -40:41].astype(np.float64)
+    centre = np.array([[40.0, 40.0]])
+    for a, b in ((1.0, 1.0), (1.0, 0.5), (1.0, 0.25)):
+        grey = np.float32(0.02 * (a * x**2 + b * y**2))
+        assert isotropy(grey, centre)[0] == pytest.approx((b / a) ** 2, rel=1e-4)
+    edge = np.zeros((64, 64), np.uint8)
+    edge[:, 32:] = 200
+    assert isotropy(edge, np.array([[32.0, 32.0]]))[0] < 1e-6
+    # tracks only where the grey levels vary every way: stripes under a faint texture have corners
+    # (Shi-Tomasi's) that Lucas-Kanade pins across the stripes and hardly along them; none is kept,
+    # and a frame left without corners gives no tracks (not an error)
+    import cv2
+
+    rng = np.random.default_rng(3)
+    faint = cv2.GaussianBlur(rng.normal(0, 1, (240, 320)), (0, 0), 2.0)
+    stripes = np.uint8(np.clip(120 + 80 * np.sin(np.arange(320) / 3.0)[None, :] + 4 * faint / faint.std(), 0, 255))
+    moved = np.roll(stripes, (2, 1), axis=(0, 1))
+    every, _ = track_corners(stripes, moved, min_isotropy=0.0)
+    assert len(every) > 200 and (isotropy(stripes, every) < MIN_ISOTROPY).all()
+    assert len(track_corners(stripes, moved)[0]) == 0
+    # an even texture loses hardly any
+    key, other = _shifted_texture((3.25, -1.5))
+    kept, every = track_corners(key, other)[0], track_corners(key, other, min_isotropy=0.0)[0]
+    assert len(kept) >= 0.9 * len(every) and (isotropy(key, kept) >= MIN_ISOTROPY).all()

@@ -58,14 +58,25 @@ CHEIRALITY_DISTANCE = 1e6
 # 0.38 / 0.66. It is deterministic (its own fixed seed) and no slower.
 ESSENTIAL_METHOD = "USAC_ACCURATE"
 # RANSAC runs at these multiples of its epipolar threshold, and the essential matrix with the lowest
-# robust cost over all the matches (:func:`robust_epipolar_cost`, Cauchy's at half the threshold)
-# wins. Matched points are often far more precise than the 1 pixel that RANSAC lets pass (tracked
-# corners to about 0.1): within that pixel a wrong turn traded for a wrong translation keeps as many
-# matches as the right pose, and RANSAC stops there. On 66 SynthRoom pairs the tracked poses' mean
-# translation direction error goes from 11.1 to 9.8 degrees (median 3.6 to 2.5); the stereo rig's
-# reliable SIFT poses, from 0.69 / 4.1 degrees to 0.31 / 0.62. Where matches are coarser (SIFT on
-# the real traffic drive) little changes: 1.79 degrees of direction error before, 1.82 after.
+# cost over all the matches (:func:`selection_cost`) wins. Matched points are often far more precise
+# than the 1 pixel that RANSAC lets pass (tracked corners to about 0.1): within that pixel a wrong
+# turn traded for a wrong translation keeps as many matches as the right pose, and RANSAC stops
+# there. On 66 SynthRoom pairs the tracked poses' mean translation direction error goes from 11.1 to
+# 9.8 degrees (median 3.6 to 2.5); the stereo rig's reliable SIFT poses, from 0.69 / 4.1 degrees to
+# 0.31 / 0.62. Where matches are coarser (SIFT on the real traffic drive) little changes: 1.79
+# degrees of direction error before, 1.82 after.
 RANSAC_THRESHOLD_STEPS = (1.0, 0.5, 0.25)
+# The cost that picks among them, by matcher: (kind, scale as a share of RANSAC's threshold). SIFT's
+# keypoints sit to a few tenths of a pixel: Cauchy's cost at half the threshold
+# (:func:`robust_epipolar_cost`). Tracked corners of a scene that holds still end about 0.13 px from
+# their epipolar lines (SynthRoom at 480 x 640, corners of even texture): a truncated quadratic at a
+# quarter of the threshold (:func:`truncated_epipolar_cost`, MSAC's) counts those that fit that
+# well, so that people walking through the frame (30 % of the tracks on them, and the camera
+# stepping 9 cm) no longer bend the pose towards their motion: on such a SynthRoom walk the rotation
+# error fell from 0.81 to 0.06 degrees and the direction error from 28 to 2.7 (22 pairs), where
+# Cauchy's cost at a quarter of the threshold still leaves 0.77 / 26. SIFT's poses on the real stereo
+# rig go from 0.33 / 5.8 to 0.59 / 8.2 under it, so SIFT keeps Cauchy's.
+SELECTION_COST = {"sift": ("cauchy", 0.5), "tracks": ("truncated", 0.25)}
 
 
 @dataclass(frozen=True)
@@ -184,11 +195,12 @@ def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px:
     Args:
         points0, points1: ``[M, 2]`` pixel coordinates (x, y) of the same points in two images.
         K: ``(fx, fy, cx, cy)`` or ``[3, 3]`` for both; threshold_px: RANSAC's epipolar distance;
-        matcher: the name the result carries (:attr:`FivePointPose.matcher`).
+        matcher: what matched them, "sift" or "tracks": the cost that picks among RANSAC's runs
+            (:data:`SELECTION_COST`), and the name the result carries (:attr:`FivePointPose.matcher`).
 
     RANSAC runs at each of :data:`RANSAC_THRESHOLD_STEPS` times ``threshold_px``; the essential
-    matrix with the lowest :func:`robust_epipolar_cost` wins, and its inliers are the matches within
-    ``threshold_px`` of it (Sampson distance) in front of both cameras.
+    matrix with the lowest :func:`selection_cost` for ``matcher`` wins, and its inliers are the
+    matches within ``threshold_px`` of it (Sampson distance) in front of both cameras.
 
     Returns:
         :class:`FivePointPose` with ``matches = M`` (``pose`` None when RANSAC finds no model).
@@ -201,6 +213,8 @@ def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px:
     p0, p1 = np.asarray(points0, np.float64).reshape(-1, 2), np.asarray(points1, np.float64).reshape(-1, 2)
     if len(p0) != len(p1):
         raise ValueError(f"points: expected as many in each image, got {len(p0)} and {len(p1)}")
+    if matcher not in SELECTION_COST:
+        raise ValueError(f"matcher: expected one of {sorted(SELECTION_COST)}, got {matcher!r}")
     failed = FivePointPose(None, len(p0), 0, matcher=matcher)
     if len(p0) < 5:
         return failed
@@ -214,7 +228,7 @@ def pose_from_matches(points0: np.ndarray, points1: np.ndarray, K, threshold_px:
         if E is None or E.shape[0] < 3 or E.shape[1] != 3:
             continue
         E = E[:3]  # several solutions stacked: the first
-        cost = robust_epipolar_cost(p0, p1, E, Km, threshold_px / 2)
+        cost = selection_cost(p0, p1, E, Km, threshold_px, matcher)
         if cost < best_cost:
             best, best_cost = E, cost
     if best is None:
@@ -289,6 +303,25 @@ def robust_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray
     is a better fit; an outlier adds a few units however far it lies, an inlier almost nothing."""
     d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
     return float(np.sum(np.log1p((d / scale_px) ** 2))) if np.isfinite(d).all() else math.inf
+
+
+def truncated_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, scale_px: float) -> float:
+    """MSAC's truncated quadratic ``sum min(d, scale_px)^2`` of the matches' Sampson distances ``d``
+    (:func:`sampson_distance`) to an essential matrix ``E``: every match beyond ``scale_px`` costs
+    the same, so the essential matrix that the most matches fit to within ``scale_px`` wins."""
+    d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
+    return float(np.sum(np.minimum(d, scale_px) ** 2)) if not np.isnan(d).any() else math.inf
+
+
+def selection_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, threshold_px: float,
+                   matcher: str = "sift") -> float:
+    """The cost by which :func:`pose_from_matches` picks among its RANSAC runs' essential matrices:
+    :data:`SELECTION_COST`'s for ``matcher`` ("sift" or "tracks"), at its share of ``threshold_px``."""
+    if matcher not in SELECTION_COST:
+        raise ValueError(f"matcher: expected one of {sorted(SELECTION_COST)}, got {matcher!r}")
+    kind, share = SELECTION_COST[matcher]
+    cost = truncated_epipolar_cost if kind == "truncated" else robust_epipolar_cost
+    return cost(points0, points1, E, K, share * threshold_px)
 
 
 def tracked_pose(image0, image1, K, threshold_px: float = 1.0, **options) -> FivePointPose:

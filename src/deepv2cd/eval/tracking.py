@@ -1,9 +1,9 @@
 """Corners of one frame tracked into the next, for the classical poses of consecutive video frames.
 
 Shi-Tomasi corners tracked by pyramidal Lucas-Kanade, forward and back (:func:`track_corners`),
-through a change of exposure where the frames have one (:func:`exposure_changed`,
-:func:`local_contrast`). :func:`deepv2cd.eval.classical.tracked_pose` fits a five-point pose to
-the tracks.
+where their grey levels vary every way (:func:`isotropy`), through a change of exposure where the
+frames have one (:func:`exposure_changed`, :func:`local_contrast`).
+:func:`deepv2cd.eval.classical.tracked_pose` fits a five-point pose to the tracks.
 """
 
 from __future__ import annotations
@@ -16,6 +16,14 @@ from ._opencv import grey_uint8, need_cv2
 # tracked back must end: one that comes back elsewhere has slid along an edge or into an occlusion.
 TRACKED_CORNERS = 3000
 FORWARD_BACKWARD_PX = 0.5
+# A corner whose grey levels over the tracking window (LK_WINDOW) vary along one direction only (the
+# structure tensor's eigenvalues, smaller over larger, under MIN_ISOTROPY: a plank's grain, the edge
+# of a shelf) pins its motion across that direction alone, and Lucas-Kanade slides it along: coherent
+# errors, the same on every plank, that a wrong pose fits better than the true one. On SynthRoom's
+# frames at 480 x 640 such tracks ended 0.7-1.6 px from their true position (median) where the
+# others ended 0.13-0.2 px from it, and on a walk over a plank floor they were 42 % of the tracks.
+LK_WINDOW = 21
+MIN_ISOTROPY = 0.1
 # A change of the grey levels around the tracks beyond this (the median difference, in grey levels;
 # the median ratio, off 1) is a change of exposure (:func:`exposure_changed`); with fewer tracks than
 # MIN_EXPOSURE_TRACKS it cannot be told, and the local contrasts are tracked too.
@@ -28,19 +36,24 @@ LOCAL_CONTRAST_FLOOR = 0.2
 
 
 def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
-                  forward_backward_px: float = FORWARD_BACKWARD_PX) -> tuple[np.ndarray, np.ndarray]:
+                  forward_backward_px: float = FORWARD_BACKWARD_PX,
+                  min_isotropy: float = MIN_ISOTROPY) -> tuple[np.ndarray, np.ndarray]:
     """Corners of ``image0`` tracked into ``image1`` by pyramidal Lucas-Kanade, both ways.
 
     Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) are tracked forward and the result tracked
     back (``cv2.calcOpticalFlowPyrLK``, 5 pyramid levels: motions up to about 150 pixels); a track
     is kept where it comes back within ``forward_backward_px`` of its corner and ends inside the
-    image. Tracking needs no descriptor, so it holds on the blurred and weakly textured frames of
-    hand-held video where SIFT finds too few matches (the ScanNet demo clip: 210-350 tracked inliers
-    against 17-34 SIFT inliers), but not across wide baselines or large changes of scale.
+    image. Corners that vary along one direction only (:func:`isotropy` under ``min_isotropy``; 0
+    keeps all) are not tracked: they slide along their edge. Tracking needs no descriptor, so it
+    holds on the blurred and weakly textured frames of hand-held video where SIFT finds too few
+    matches (the ScanNet demo clip: 210-350 tracked inliers against 17-34 SIFT inliers), but not
+    across wide baselines or large changes of scale.
 
     Args:
         image0, image1: ``[3, H, W]`` tensors in [0, 255] or ``[H, W, 3]`` / ``[H, W]`` uint8, same size.
         corners: the most corners taken in ``image0``.
+        forward_backward_px: how near its corner a track tracked back must end.
+        min_isotropy: the least :func:`isotropy` over the tracking window of a corner tracked.
 
     Returns:
         ``(points0 [M, 2], points1 [M, 2])`` float64 pixel coordinates (x, y).
@@ -50,10 +63,12 @@ def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
     if g0.shape != g1.shape:
         raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
     start = cv2.goodFeaturesToTrack(g0, corners, 0.001, 5, blockSize=7)
-    if start is None:
+    start = np.zeros((0, 2), np.float32) if start is None else start.reshape(-1, 2).astype(np.float32)
+    if min_isotropy > 0 and len(start):
+        start = start[isotropy(g0, start) >= min_isotropy]
+    if not len(start):  # no structure, or none that varies every way
         none = np.zeros((0, 2))
         return none, none
-    start = start.reshape(-1, 2).astype(np.float32)
     p0, p1 = _lucas_kanade_both_ways(g0, g1, start, forward_backward_px)
     # Lucas-Kanade assumes the grey levels stay: a new exposure biases the tracks (a gain of 1.25 by
     # 0.34 px) or loses them (a gain of 0.7: all of a SynthRoom pair's). Where the grey levels around
@@ -117,10 +132,35 @@ def local_contrast(grey: np.ndarray, sigma: float = LOCAL_CONTRAST_SIGMA,
     return np.clip(128.0 + (x - mean) * scale, 0, 255).round().astype(np.uint8)
 
 
+def isotropy(grey: np.ndarray, points: np.ndarray, window: int = LK_WINDOW) -> np.ndarray:
+    """How evenly the grey levels around each point vary in every direction: the smaller eigenvalue of
+    the structure tensor summed over a ``window`` x ``window`` box, over the larger (``[M]`` in [0, 1]:
+    0 along a straight edge, 1 on a blob or a corner of two equal edges).
+
+    Args:
+        grey: ``[H, W]`` uint8 or float32; points: ``[M, 2]`` pixel coordinates (x, y), rounded
+            to the pixel (clipped to the image).
+        window: the side of the box, odd (Lucas-Kanade's window: :data:`LK_WINDOW`).
+
+    Example:
+        >>> g = np.zeros((64, 64), np.uint8); g[:, 32:] = 200          # a vertical edge
+        >>> float(isotropy(g, np.array([[32.0, 32.0]]))[0]) < 0.01
+        True
+    """
+    cv2 = need_cv2()
+    if grey.ndim != 2:
+        raise ValueError(f"grey: expected [H, W], got shape {list(grey.shape)}")
+    H, W = grey.shape
+    ix = np.clip(np.rint(np.asarray(points, np.float64)).astype(int), 0, [W - 1, H - 1])
+    eig = cv2.cornerEigenValsAndVecs(grey, window, 3)[ix[:, 1], ix[:, 0], :2]
+    small, large = eig.min(axis=1), eig.max(axis=1)
+    return np.where(large > 0, small / np.maximum(large, 1e-30), 0.0)
+
+
 def _lucas_kanade_both_ways(g0: np.ndarray, g1: np.ndarray, start: np.ndarray,
                             forward_backward_px: float) -> tuple[np.ndarray, np.ndarray]:
     cv2 = need_cv2()
-    lk = {"winSize": (21, 21), "maxLevel": 4,
+    lk = {"winSize": (LK_WINDOW, LK_WINDOW), "maxLevel": 4,
           "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
     ahead, found, _ = cv2.calcOpticalFlowPyrLK(g0, g1, start, None, **lk)
     back, found_back, _ = cv2.calcOpticalFlowPyrLK(g1, g0, ahead, None, **lk)

@@ -314,3 +314,38 @@ def test_isotropy_of_the_grey_levels_closed_form():
     key, other = _shifted_texture((3.25, -1.5))
     kept, every = track_corners(key, other)[0], track_corners(key, other, min_isotropy=0.0)[0]
     assert len(kept) >= 0.9 * len(every) and (isotropy(key, kept) >= MIN_ISOTROPY).all()
+
+
+def test_smoothing_both_frames_evens_out_blur_that_differs_between_them():
+    import cv2
+
+    # the keyframe blurred along its rows and the other frame along its columns (13 px line kernels,
+    # a hand-held camera's blur turns from frame to frame): Lucas-Kanade on the frames as they are
+    # loses most tracks and ends 2 px off; on both frames smoothed, fewer are lost and they end closer
+    shift = np.array([3.25, -1.5])
+    key, other = _shifted_texture(shift)
+    along = np.zeros((13, 13), np.float32)
+    along[6, :] = 1 / 13
+    key, other = cv2.filter2D(key, -1, along), cv2.filter2D(other, -1, along.T.copy())
+    errors = {}
+    for smoothing in (0.0, 2.0):
+        p0, p1 = track_corners(key, other, smoothing=smoothing)
+        inside = (p0[:, 0] > 15) & (p0[:, 0] < 305) & (p0[:, 1] > 15) & (p0[:, 1] < 225)
+        errors[smoothing] = np.linalg.norm(p1[inside] - p0[inside] - shift, axis=1)
+    assert len(errors[2.0]) > 1.5 * len(errors[0.0])
+    assert np.median(errors[2.0]) < 0.6 * np.median(errors[0.0])
+
+
+def test_tracked_pose_takes_the_pass_whose_pose_fits_both_sets_of_tracks(drive_clips):
+    from deepv2cd.eval.classical import _essential, selection_cost
+
+    clip = drive_clips[1]
+    K = clip.intrinsics.double().numpy()
+    passes = [track_corners(clip.images[0], clip.images[2], smoothing=s) for s in (0.0, 2.0)]
+    poses = [pose_from_matches(p0, p1, K, matcher="tracks") for p0, p1 in passes]
+    union = [np.concatenate([p[k] for p in passes]) for k in (0, 1)]
+    assert all(p.reliable for p in poses)  # else the reliable one wins whatever its cost
+    costs = [selection_cost(*union, _essential(p.pose), K, 1.0, "tracks") for p in poses]
+    chosen = tracked_pose(clip.images[0], clip.images[2], K)
+    np.testing.assert_array_equal(chosen.pose, poses[int(np.argmin(costs))].pose)
+    np.testing.assert_array_equal(tracked_pose(clip.images[0], clip.images[2], K, smoothing=0).pose, poses[0].pose)

@@ -36,7 +36,7 @@ import torch
 from ..geometry import intrinsics_matrix, rotation_angle
 from ._opencv import grey_uint8 as _grey_uint8
 from ._opencv import need_cv2 as _need_cv2
-from .tracking import track_corners
+from .tracking import SMOOTHED_PASS_SIGMA, track_corners
 
 # A pair is trusted with at least this many RANSAC inliers making up at least this share of the
 # ratio-test matches: on the demo clips the KITTI pairs have 300-620 inliers at 84-90 %, the blurred
@@ -289,12 +289,19 @@ def sampson_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K)
     Returns:
         ``[M]`` distances in pixels (NaN for every match where ``t`` is zero: no epipolar geometry).
     """
+    E = _essential(pose)
+    if E is None:
+        return np.full(len(points0), np.nan)
+    return sampson_distance(points0, points1, _fundamental(E, _camera_matrix(K)))
+
+
+def _essential(pose: np.ndarray) -> np.ndarray | None:
+    """``[t]x R`` of ``pose`` with ``t`` made unit length; None where ``t`` is zero."""
     R, t = np.asarray(pose, dtype=np.float64)[:3, :3], np.asarray(pose, dtype=np.float64)[:3, 3]
     n = np.linalg.norm(t)
     if n < 1e-12:
-        return np.full(len(points0), np.nan)
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) / n
-    return sampson_distance(points0, points1, _fundamental(tx @ R, _camera_matrix(K)))
+        return None
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) / n @ R
 
 
 def robust_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, scale_px: float) -> float:
@@ -324,17 +331,33 @@ def selection_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, t
     return cost(points0, points1, E, K, share * threshold_px)
 
 
-def tracked_pose(image0, image1, K, threshold_px: float = 1.0, **options) -> FivePointPose:
+def tracked_pose(image0, image1, K, threshold_px: float = 1.0, smoothing: float = SMOOTHED_PASS_SIGMA,
+                 **options) -> FivePointPose:
     """:func:`five_point_pose` from tracked corners (:func:`track_corners`) instead of SIFT matches.
 
-    For consecutive frames of a video; ``options`` go to :func:`track_corners`. The result's
-    :attr:`FivePointPose.matcher` is ``"tracks"``.
+    For consecutive frames of a video; ``options`` go to :func:`track_corners`. The corners are
+    tracked twice, in the frames as they are and in the frames smoothed by a Gaussian of
+    ``smoothing`` pixels (0: once, as they are), and each set of tracks gets its pose
+    (:func:`pose_from_matches`); of the reliable ones (:attr:`FivePointPose.reliable`; where none
+    is, of all), the pose that fits the two sets together the better (the tracks'
+    :func:`selection_cost` over their union) wins, with its own tracks as its matches.
+    Motion blur that differs from frame to frame biases the tracks of the frames as they are;
+    on sharp frames they are the more precise. The result's :attr:`FivePointPose.matcher` is
+    ``"tracks"``.
 
     Example:
         >>> ref = tracked_pose(frame0_rgb, frame1_rgb, K)        # doctest: +SKIP
     """
-    p0, p1 = track_corners(image0, image1, **options)
-    return pose_from_matches(p0, p1, K, threshold_px, matcher="tracks")
+    tracks = [track_corners(image0, image1, **options)]
+    if smoothing > 0:
+        tracks.append(track_corners(image0, image1, smoothing=smoothing, **options))
+    poses = [pose_from_matches(p0, p1, K, threshold_px, matcher="tracks") for p0, p1 in tracks]
+    # a reliable pass before one that is not (smoothing can leave too few tracks to trust)
+    found = [p for p in poses if p.reliable] or [p for p in poses if p.pose is not None]
+    if len(found) < 2:
+        return found[0] if found else poses[0]
+    union0, union1 = np.concatenate([t[0] for t in tracks]), np.concatenate([t[1] for t in tracks])
+    return min(found, key=lambda ref: selection_cost(union0, union1, _essential(ref.pose), K, threshold_px, "tracks"))
 
 
 def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -24,6 +24,11 @@ FORWARD_BACKWARD_PX = 0.5
 # others ended 0.13-0.2 px from it, and on a walk over a plank floor they were 42 % of the tracks.
 LK_WINDOW = 21
 MIN_ISOTROPY = 0.1
+# :func:`deepv2cd.eval.classical.tracked_pose` tracks the frames as they are and smoothed by a
+# Gaussian of this many pixels: motion blur that differs from one frame to the next (a hand-held
+# camera's) biases Lucas-Kanade, and smoothing both frames evens it out, at some loss of precision
+# on sharp frames.
+SMOOTHED_PASS_SIGMA = 2.0
 # A change of the grey levels around the tracks beyond this (the median difference, in grey levels;
 # the median ratio, off 1) is a change of exposure (:func:`exposure_changed`); with fewer tracks than
 # MIN_EXPOSURE_TRACKS it cannot be told, and the local contrasts are tracked too.
@@ -37,7 +42,7 @@ LOCAL_CONTRAST_FLOOR = 0.2
 
 def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
                   forward_backward_px: float = FORWARD_BACKWARD_PX,
-                  min_isotropy: float = MIN_ISOTROPY) -> tuple[np.ndarray, np.ndarray]:
+                  min_isotropy: float = MIN_ISOTROPY, smoothing: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Corners of ``image0`` tracked into ``image1`` by pyramidal Lucas-Kanade, both ways.
 
     Shi-Tomasi corners (``cv2.goodFeaturesToTrack``) are tracked forward and the result tracked
@@ -54,6 +59,8 @@ def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
         corners: the most corners taken in ``image0``.
         forward_backward_px: how near its corner a track tracked back must end.
         min_isotropy: the least :func:`isotropy` over the tracking window of a corner tracked.
+        smoothing: the standard deviation in pixels of a Gaussian both frames are smoothed by
+            first (0: none; :data:`SMOOTHED_PASS_SIGMA` evens out motion blur).
 
     Returns:
         ``(points0 [M, 2], points1 [M, 2])`` float64 pixel coordinates (x, y).
@@ -62,6 +69,8 @@ def track_corners(image0, image1, corners: int = TRACKED_CORNERS,
     g0, g1 = grey_uint8(image0), grey_uint8(image1)
     if g0.shape != g1.shape:
         raise ValueError(f"images: expected the same size, got {g0.shape[::-1]} and {g1.shape[::-1]} (W x H)")
+    if smoothing > 0:
+        g0, g1 = (cv2.GaussianBlur(g, (0, 0), smoothing) for g in (g0, g1))
     start = cv2.goodFeaturesToTrack(g0, corners, 0.001, 5, blockSize=7)
     start = np.zeros((0, 2), np.float32) if start is None else start.reshape(-1, 2).astype(np.float32)
     if min_isotropy > 0 and len(start):

@@ -308,7 +308,7 @@ def robust_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray
     """Cauchy's robust cost ``sum log(1 + (d / scale_px)^2)`` of the matches' Sampson distances ``d``
     (:func:`sampson_distance`) to an essential matrix ``E`` (``[3, 3]``, for cameras ``K``): lower
     is a better fit; an outlier adds a few units however far it lies, an inlier almost nothing."""
-    d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
+    d = _distances_to(points0, points1, E, K)
     return float(np.sum(np.log1p((d / scale_px) ** 2))) if np.isfinite(d).all() else math.inf
 
 
@@ -316,8 +316,13 @@ def truncated_epipolar_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndar
     """MSAC's truncated quadratic ``sum min(d, scale_px)^2`` of the matches' Sampson distances ``d``
     (:func:`sampson_distance`) to an essential matrix ``E``: every match beyond ``scale_px`` costs
     the same, so the essential matrix that the most matches fit to within ``scale_px`` wins."""
-    d = sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
+    d = _distances_to(points0, points1, E, K)
     return float(np.sum(np.minimum(d, scale_px) ** 2)) if not np.isnan(d).any() else math.inf
+
+
+def _distances_to(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K) -> np.ndarray:
+    """The matches' Sampson distances in pixels to the essential matrix ``E`` of cameras ``K``."""
+    return sampson_distance(points0, points1, _fundamental(np.asarray(E, np.float64), _camera_matrix(K)))
 
 
 def selection_cost(points0: np.ndarray, points1: np.ndarray, E: np.ndarray, K, threshold_px: float,
@@ -348,9 +353,10 @@ def tracked_pose(image0, image1, K, threshold_px: float = 1.0, smoothing: float 
     Example:
         >>> ref = tracked_pose(frame0_rgb, frame1_rgb, K)        # doctest: +SKIP
     """
-    tracks = [track_corners(image0, image1, **options)]
+    grey0, grey1 = _grey_uint8(image0), _grey_uint8(image1)  # once for both passes
+    tracks = [track_corners(grey0, grey1, **options)]
     if smoothing > 0:
-        tracks.append(track_corners(image0, image1, smoothing=smoothing, **options))
+        tracks.append(track_corners(grey0, grey1, smoothing=smoothing, **options))
     poses = [pose_from_matches(p0, p1, K, threshold_px, matcher="tracks") for p0, p1 in tracks]
     # a reliable pass before one that is not (smoothing can leave too few tracks to trust)
     found = [p for p in poses if p.reliable] or [p for p in poses if p.pose is not None]

@@ -340,7 +340,7 @@ def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_hold
     the five-point rotation comes with that direction shortened until it moves the inliers, through
     the depth, no more than they move once the rotation is out. A refinement that then trades
     rotation for translation (0.5 degrees for 4 cm) reprojects the inliers pixels off and reverts;
-    one that stays near the truth is kept."""
+    one that stays near the truth keeps its translation, with the matches' rotation."""
     from deepv2cd.models.five_point import ROTATION_ONLY_SLACK_PX, reprojection_error, translation_flow
 
     rng = np.random.default_rng(3)
@@ -356,6 +356,9 @@ def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_hold
     assert row["used"] and not row["translation"], row
     g = poses[1].numpy()
     assert rotation_deg(truth, g) < 0.05
+    # a pure rotation fits the inliers to under half a pixel too, by taking the step's parallax for a
+    # turn (0.04 degrees off): the five-point rotation reprojects them the closer and stays (0.01)
+    assert row["turn_px"] < 0.5 and rotation_deg(truth, g) < 0.02
     direction = g[:3, 3] / np.linalg.norm(g[:3, 3])
     assert np.allclose(direction, network[1, :3, 3].numpy() / 0.05)  # the network's direction ...
     m = row["matches"]
@@ -376,7 +379,9 @@ def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_hold
         out = keep_consistent(refined, start * torch.tensor([1.0, 1, 1, 100.0]).double(), [rows], depth_scale=100.0)
         error = float(np.median(reprojection_error(m.points0, m.points1, refined_pose, K, m.depth)))
         assert (error <= 1.25 * m.median_px + ROTATION_ONLY_SLACK_PX) is kept and row["refined"] is kept, error
-        assert torch.equal(out[0, 1], refined[0, 1] if kept else start[0, 1] * torch.tensor([1.0, 1, 1, 100.0]))
+        expected = refined[0, 1].clone() if kept else start[0, 1] * torch.tensor([1.0, 1, 1, 100.0])
+        expected[:3, :3] = start[0, 1, :3, :3]  # kept or not, a turn on the spot keeps the matches' rotation
+        assert torch.equal(out[0, 1], expected)
 
 
 def test_reprojection_error_and_translation_flow_closed_form():
@@ -517,3 +522,30 @@ def test_inliers_far_away_count_in_front_of_the_cameras():
     # (OpenCV's default keeps 5 of the 1072 matches here; RANSAC's 1-pixel threshold about half
     # of them at 4 pixels of motion)
     assert ref.matches >= 150 and ref.inliers >= max(100, 0.4 * ref.matches)
+
+
+def test_a_turn_on_the_spot_takes_the_pure_rotation_where_it_fits_the_matches_the_better():
+    """A camera turning on the spot leaves the five-point solver a translation to spend on the noise;
+    the pure rotation fitted to the same inliers moves them onto their matches more closely through
+    the depth, and it is the pose's rotation. The 2 mm step above, whose parallax the fit would take
+    for a turn, keeps the five-point rotation (that test)."""
+    from deepv2cd.eval.classical import five_point_pose, sift_features
+    from deepv2cd.eval.rotation import rotation_between
+
+    rng = np.random.default_rng(5)
+    textures = [_texture(rng) for _ in PLANES]
+    key, depth = render(np.eye(4), textures)
+    truth = _pose((0.004, -0.006, 0.002), (0.0, 0.0, 0.0))
+    other, _ = render(truth, textures)
+    network = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    network[1] = torch.from_numpy(_pose((0.0, 0.01, 0.0), (0.03, 0.0, 0.01)))
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    row = rows[0]
+    assert row["used"] and not row["translation"] and row["turn_px"] < 0.5, row
+    five_point = five_point_pose(sift_features(images[0]), images[1], K)
+    assert five_point.reliable
+    turned = rotation_deg(truth, poses[1].numpy())
+    assert turned < 0.01 and turned < 0.75 * rotation_deg(truth, five_point.pose)  # 0.006 against 0.011
+    m = row["matches"]
+    np.testing.assert_allclose(poses[1, :3, :3].numpy(), rotation_between(m.points0, m.points1, K)[0], atol=1e-9)

@@ -166,16 +166,46 @@ def isotropy(grey: np.ndarray, points: np.ndarray, window: int = LK_WINDOW) -> n
     return np.where(large > 0, small / np.maximum(large, 1e-30), 0.0)
 
 
-def _lucas_kanade_both_ways(g0: np.ndarray, g1: np.ndarray, start: np.ndarray,
-                            forward_backward_px: float) -> tuple[np.ndarray, np.ndarray]:
+def extend_tracks(grey0: np.ndarray, grey1: np.ndarray, points: np.ndarray,
+                  forward_backward_px: float = FORWARD_BACKWARD_PX,
+                  smoothing: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Points of ``grey0`` (the ends of earlier tracks) tracked on into ``grey1``, both ways, as
+    :func:`track_corners` tracks its corners (without its change-of-exposure pass).
+
+    Args:
+        grey0, grey1: ``[H, W]`` uint8 of the same size; points: ``[M, 2]`` pixels of ``grey0`` (x, y);
+        forward_backward_px, smoothing: as in :func:`track_corners`.
+
+    Returns:
+        ``(kept [M] bool, points1 [M, 2])``: which points were tracked (their rows of ``points1``
+        hold where they went; the others are undefined).
+    """
+    cv2 = need_cv2()
+    if grey0.shape != grey1.shape:
+        raise ValueError(f"images: expected the same size, got {grey0.shape[::-1]} and {grey1.shape[::-1]} (W x H)")
+    if not len(points):
+        return np.zeros(0, bool), np.zeros((0, 2))
+    if smoothing > 0:
+        grey0, grey1 = (cv2.GaussianBlur(g, (0, 0), smoothing) for g in (grey0, grey1))
+    return _lucas_kanade_mask(grey0, grey1, np.asarray(points, np.float32).reshape(-1, 2), forward_backward_px)
+
+
+def _lucas_kanade_mask(g0: np.ndarray, g1: np.ndarray, start: np.ndarray,
+                       forward_backward_px: float) -> tuple[np.ndarray, np.ndarray]:
     cv2 = need_cv2()
     lk = {"winSize": (LK_WINDOW, LK_WINDOW), "maxLevel": 4,
           "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}
     ahead, found, _ = cv2.calcOpticalFlowPyrLK(g0, g1, start, None, **lk)
     back, found_back, _ = cv2.calcOpticalFlowPyrLK(g1, g0, ahead, None, **lk)
-    p0, p1 = start.astype(np.float64), ahead.reshape(-1, 2).astype(np.float64)
+    p1 = ahead.reshape(-1, 2).astype(np.float64)
     H, W = g0.shape
     keep = ((found.ravel() == 1) & (found_back.ravel() == 1)
             & (np.linalg.norm(back.reshape(-1, 2) - start, axis=1) < forward_backward_px)
             & (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1))
-    return p0[keep], p1[keep]
+    return keep, p1
+
+
+def _lucas_kanade_both_ways(g0: np.ndarray, g1: np.ndarray, start: np.ndarray,
+                            forward_backward_px: float) -> tuple[np.ndarray, np.ndarray]:
+    keep, p1 = _lucas_kanade_mask(g0, g1, start, forward_backward_px)
+    return start.astype(np.float64)[keep], p1[keep]

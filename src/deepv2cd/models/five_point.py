@@ -7,16 +7,18 @@ size, but only up to scale. This module gives it the network's scale: the inlier
 triangulated with the unit-length translation, and the ratio of the network's keyframe depth to
 the triangulated depth at those pixels (its median) is the translation's length in metres. Where
 the SIFT matches are too few (blurred or weakly textured frames), corners tracked from the keyframe
-into the neighbour (:func:`deepv2cd.eval.classical.tracked_pose`) stand in for them.
+into the neighbour stand in for them, directly or on through a frame between the two
+(:class:`deepv2cd.eval.chains.KeyframeTracks`).
 
 Each neighbour keeps the motion network's pose where the five-point pose is not reliable
 (:attr:`FivePointPose.reliable`: too few inliers, or too small a share of the matches, by either
 matcher) or its inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`): textureless
 frames and a camera that stands still fall back to the network. Where the inliers move but hardly
 without the rotation (a camera turning on the spot, :data:`MIN_TRANSLATION_FLOW_PX`), the
-neighbour takes the five-point rotation with the network's translation. After the photometric
-refinement, a refined pose that no longer fits the five-point inliers gets the five-point pose
-back (:func:`keep_consistent`).
+neighbour takes the rotation with the network's translation: the pure rotation that moves the
+inliers onto their matches (:func:`deepv2cd.eval.rotation.rotation_between`) where one does. After
+the photometric refinement, a refined pose that no longer fits the five-point inliers gets the
+five-point pose back, and a turn on the spot keeps the matches' rotation (:func:`keep_consistent`).
 
 Needs OpenCV (``opencv-python-headless``, a dependency of the package).
 """
@@ -29,7 +31,19 @@ import numpy as np
 import torch
 
 from .._checks import check_shape
-from ..eval.classical import _camera_matrix, five_point_pose, sampson_error, sift_features, tracked_pose
+from ..eval.chains import KeyframeTracks
+from ..eval.classical import _camera_matrix, five_point_pose, sampson_error, sift_features
+from ..eval.rotation import rotation_between
+from .scale_from_depth import (  # noqa: F401 (re-exported: predict's five-point poses are read with them)
+    MIN_PARALLAX_DEG,
+    MIN_SCALE_POINTS,
+    depth_agreement,
+    depth_at,
+    metric_scale,
+    reprojection_error,
+    translation_flow,
+    triangulate_keyframe_depth,
+)
 
 # A refined pose is kept while the five-point inliers' median Sampson error under it stays within
 # this factor of the five-point pose's own (or within REFINED_FLOOR_PX): beyond, the alignment has
@@ -59,8 +73,10 @@ MIN_FLOW_PX = 0.5
 
 # The translation's direction needs the inliers to move by this much once the rotation is taken out
 # (median, pixels): below, it is ill-conditioned (a 1 cm step before a rendered room, 0.17 px left
-# after the rotation, pointed 90 degrees off), and the pose takes the five-point rotation with the
-# network's translation. On the traffic drive, pairs at 0.54-1.0 px point within 1.7-5.3 degrees.
+# after the rotation, pointed 90 degrees off), and the pose takes the rotation with the network's
+# translation. On the traffic drive, pairs at 0.54-1.0 px point within 1.7-5.3 degrees. A pure
+# rotation fitted to the inliers (:func:`~deepv2cd.eval.rotation.rotation_between`) that leaves them
+# closer than this is the pose's rotation then (a camera held still: see that module).
 MIN_TRANSLATION_FLOW_PX = 0.5
 
 # Nor may the five-point rotation, taken out, leave the inliers moving much more than they do (by
@@ -78,10 +94,6 @@ FLOW_SLACK_PX = 2.0
 # layout, 3-frame clips) the rotation went from 0.34 to 0.26 degrees and the direction from 30.6 to 26.8.
 MIN_TRACKING_PIXELS = 320 * 240
 
-# Matches whose two rays meet at less than this angle fix no depth (a pure rotation has none).
-MIN_PARALLAX_DEG = 0.5
-# Fewer well-conditioned matches than this: the translation keeps the network's length.
-MIN_SCALE_POINTS = 10
 # A SIFT pose whose triangulated depths no one scale maps onto the network's (:func:`depth_agreement`:
 # the median absolute deviation of their log ratio over this) gives way to the tracked corners' pose
 # where theirs agree. A wrong translation direction triangulates such depths, and their median ratio
@@ -118,82 +130,6 @@ class Matches:
     depth: np.ndarray | None = None
 
 
-def triangulate_keyframe_depth(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray,
-                               K) -> tuple[np.ndarray, np.ndarray]:
-    """Depth in the first camera of matched pixels, and the angle between their two rays.
-
-    Solves ``z1 x1 = z0 R x0 + t`` for ``z0`` in least squares (the cross product with ``x1``
-    removes ``z1``): ``z0 = -((x1 x R x0) . (x1 x t)) / |x1 x R x0|^2``.
-
-    Args:
-        points0, points1: ``[M, 2]`` pixel coordinates (x, y) in each image.
-        pose: ``[4, 4]`` mapping the first camera's points into the second's (``x1 = R x0 + t``).
-        K: ``(fx, fy, cx, cy)`` or ``[3, 3]``, the same for both images.
-
-    Returns:
-        ``(depth [M], parallax_deg [M])``: depth in the unit of ``t`` (negative behind the
-        camera), and the angle between the rays (0 where the motion gives no depth).
-
-    Example:
-        >>> g = np.eye(4); g[0, 3] = -1.0                # the second camera 1 m to the right
-        >>> z, a = triangulate_keyframe_depth(np.array([[60.0, 50.0]]), np.array([[10.0, 50.0]]), g,
-        ...                                   (100.0, 100.0, 60.0, 50.0))
-        >>> round(float(z[0]), 6), round(float(a[0]), 2)
-        (2.0, 26.57)
-    """
-    Ki = np.linalg.inv(_camera_matrix(K))
-    x0 = np.c_[points0, np.ones(len(points0))] @ Ki.T
-    x1 = np.c_[points1, np.ones(len(points1))] @ Ki.T
-    R, t = np.asarray(pose)[:3, :3], np.asarray(pose)[:3, 3]
-    rx0 = x0 @ R.T
-    a, b = np.cross(x1, rx0), np.cross(x1, t)
-    depth = -(a * b).sum(1) / np.maximum((a * a).sum(1), 1e-18)
-    parallax = np.degrees(np.arctan2(np.linalg.norm(a, axis=1), (rx0 * x1).sum(1)))
-    return depth, parallax
-
-
-def metric_scale(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K, depth: np.ndarray) -> float | None:
-    """The length in metres of ``pose``'s unit translation: median of ``depth`` over the triangulated depth.
-
-    Args:
-        points0, points1, pose, K: as in :func:`triangulate_keyframe_depth` (``pose`` with a unit
-            translation).
-        depth: ``[H, W]`` the first image's depth in metres (the network's), at the points' size.
-
-    Returns:
-        The scale, or None when fewer than :data:`MIN_SCALE_POINTS` matches lie in front of the
-        camera with a parallax of at least :data:`MIN_PARALLAX_DEG` (too little baseline).
-    """
-    return depth_agreement(points0, points1, pose, K, depth)[0]
-
-
-def depth_agreement(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K,
-                    depth: np.ndarray) -> tuple[float | None, float | None]:
-    """:func:`metric_scale`, and how far the depths disagree beyond that one scale.
-
-    Returns:
-        ``(scale, spread)``: the scale as :func:`metric_scale` gives it, and the median absolute
-        deviation of ``log(depth / triangulated depth)`` over the same matches (0 where the two
-        depths differ by one scale only; 0.5 means half the matches are off by more than a factor of
-        1.65 either way). Both None where the scale is.
-    """
-    z, parallax = triangulate_keyframe_depth(points0, points1, pose, K)
-    d = depth_at(points0, depth)
-    ok = (z > 0) & (parallax >= MIN_PARALLAX_DEG) & np.isfinite(d) & (d > 0)
-    if ok.sum() < MIN_SCALE_POINTS:
-        return None, None
-    ratio = d[ok] / z[ok]
-    log_ratio = np.log(ratio)
-    return float(np.median(ratio)), float(np.median(np.abs(log_ratio - np.median(log_ratio))))
-
-
-def depth_at(points: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """``depth`` (``[H, W]``) at the pixels nearest ``points`` (``[M, 2]``, x, y; clipped to the map)."""
-    H, W = depth.shape
-    x = np.clip(np.rint(points[:, 0]).astype(int), 0, W - 1)
-    return depth[np.clip(np.rint(points[:, 1]).astype(int), 0, H - 1), x]
-
-
 def inlier_flow(ref, K) -> tuple[float, float]:
     """Median displacement in pixels of a five-point pose's inliers, as observed and with its
     rotation taken out (each keyframe point moved by the rotation's homography ``K R K^-1`` first)."""
@@ -204,46 +140,14 @@ def inlier_flow(ref, K) -> tuple[float, float]:
     return float(np.median(observed)), float(np.median(moved))
 
 
-def _project(points0: np.ndarray, pose: np.ndarray, Km: np.ndarray,
-             depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Where ``pose`` moves the pixels ``points0`` at ``depth``: ``(pixels [M, 2], in front [M])``."""
-    X = (np.c_[points0, np.ones(len(points0))] @ np.linalg.inv(Km).T) * np.asarray(depth, np.float64)[:, None]
-    seen = (X @ np.asarray(pose)[:3, :3].T + np.asarray(pose)[:3, 3]) @ Km.T
-    ahead = seen[:, 2] > 1e-12
-    return seen[:, :2] / np.where(ahead, seen[:, 2], 1.0)[:, None], ahead
-
-
-def reprojection_error(points0: np.ndarray, points1: np.ndarray, pose: np.ndarray, K,
-                       depth: np.ndarray) -> np.ndarray:
-    """Pixel distance of each match's second point from its first, moved by ``pose`` at ``depth``.
-
-    Args:
-        points0, points1: ``[M, 2]`` pixel coordinates; pose: ``[4, 4]`` (``x1 = R x0 + t``, ``t``
-            in the unit of ``depth``); K: ``(fx, fy, cx, cy)`` or ``[3, 3]``; depth: ``[M]`` the
-            first camera's depth at ``points0``.
-
-    Returns:
-        ``[M]`` distances in pixels (infinite for points the pose moves behind the camera).
-
-    Example:
-        >>> g = np.eye(4); g[0, 3] = -1.0                       # the second camera 1 m to the right
-        >>> reprojection_error(np.array([[60.0, 50.0]]), np.array([[10.0, 53.0]]), g,
-        ...                    (100.0, 100.0, 60.0, 50.0), np.array([2.0]))
-        array([3.])
-    """
-    moved, ahead = _project(points0, pose, _camera_matrix(K), depth)
-    return np.where(ahead, np.linalg.norm(points1 - moved, axis=1), np.inf)
-
-
-def translation_flow(points0: np.ndarray, pose: np.ndarray, K, depth: np.ndarray) -> float:
-    """Median pixel displacement that ``pose``'s translation adds to its rotation's at ``points0``,
-    at ``depth`` (``[M]``, the translation's unit); 0 where no point stays in front."""
-    Km = _camera_matrix(K)
-    turn = np.eye(4)
-    turn[:3, :3] = np.asarray(pose)[:3, :3]
-    (a, a_ahead), (b, b_ahead) = _project(points0, turn, Km, depth), _project(points0, pose, Km, depth)
-    ok = a_ahead & b_ahead
-    return float(np.median(np.linalg.norm(a[ok] - b[ok], axis=1))) if ok.any() else 0.0
+def _no_longer_than_shown(g: torch.Tensor, points0: np.ndarray, K, depth: np.ndarray, moved: float) -> torch.Tensor:
+    # ``g`` with its translation shortened where it moves ``points0`` through ``depth`` by more than
+    # the ``moved`` px that the matches move once the rotation is out (:func:`translation_flow`)
+    shown = translation_flow(points0, g.numpy(), K, depth) if len(points0) else 0.0
+    if shown > moved:
+        g = g.clone()
+        g[:3, 3] *= moved / shown
+    return g
 
 
 def usable(ref, flow_px: float, translation_flow_px: float) -> bool:
@@ -273,15 +177,21 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         ``network_poses``' dtype, and one row per neighbour: ``frame``, ``used`` (the five-point
         pose taken), ``translation`` (its translation's direction taken too: the inliers move by
         :data:`MIN_TRANSLATION_FLOW_PX` or more once the rotation is out; else the rotation comes
-        with the network's translation; a length taken from the network is shortened where it
-        would move the inliers, through the network's depth, by more than they move once the
+        with the network's translation, the five-point rotation or a pure rotation's fit
+        (:func:`~deepv2cd.eval.rotation.rotation_between`), whichever then reprojects the inliers
+        through the network's depth the closer; a length taken from the network is shortened where
+        it would move the inliers, through the network's depth, by more than they move once the
         rotation is out: :func:`translation_flow`), ``matcher``
         (``"sift"``, or ``"tracks"`` where the SIFT pose was not :func:`usable`, or its depths
         spread over :data:`MAX_DEPTH_SPREAD`, and the tracked corners' pose was usable (and
-        agreed), on frames of :data:`MIN_TRACKING_PIXELS` or more), ``inliers``, ``inlier_ratio``,
-        ``flow_px`` and ``translation_flow_px`` (the inliers' median displacement, and without the five-point
-        rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or beyond
-        :data:`MAX_FLOW_GAIN`), ``depth_spread`` (:func:`depth_agreement`; None where no scale was
+        agreed), on frames of :data:`MIN_TRACKING_PIXELS` or more), ``through`` (the frame whose
+        tracks were continued into this one, :meth:`~deepv2cd.eval.chains.KeyframeTracks.through`;
+        None for direct tracks and SIFT), ``inliers``, ``inlier_ratio``,
+        ``flow_px`` and ``translation_flow_px`` (the inliers' median displacement, and without the
+        five-point rotation: :func:`inlier_flow`; the pose is not used under :data:`MIN_FLOW_PX` or
+        beyond :data:`MAX_FLOW_GAIN`), ``turn_px`` (the inliers' median distance from a pure
+        rotation's fit where it is under :data:`MIN_TRANSLATION_FLOW_PX`: a turn on the spot, and
+        ``translation`` false; else None), ``depth_spread`` (:func:`depth_agreement`; None where no scale was
         fitted) and ``scale`` (metres per unit of the five-point translation; None where the
         network's length was kept: too little parallax, or no translation taken); rows used also hold
         their inlier ``matches`` (:class:`Matches`, for :func:`keep_consistent`; rotation-only ones
@@ -298,14 +208,18 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
     K = intrinsics.detach().cpu().double().reshape(4)
     d = depth.detach().cpu().double().numpy()
     key = sift_features(images[keyframe])
-    track = images.shape[-2] * images.shape[-1] >= MIN_TRACKING_PIXELS
+    tracks = KeyframeTracks(images, keyframe, K.numpy()) if images.shape[-2] * images.shape[-1] >= MIN_TRACKING_PIXELS \
+        else None
 
-    def assess(pose):  # usable?, the inliers' flows, and the metric scale and depth spread where it is
+    def assess(pose):  # usable?, the inliers' flows, a turn on the spot, the metric scale and depth spread
         flow, moved = inlier_flow(pose, K) if pose.inliers else (0.0, 0.0)
-        ok = usable(pose, flow, moved)
-        fit = depth_agreement(pose.points0, pose.points1, pose.pose, K, d) if ok and moved >= MIN_TRANSLATION_FLOW_PX \
-            else (None, None)
-        return ok, flow, moved, *fit
+        ok, turn = usable(pose, flow, moved), None
+        if ok:  # a pure rotation that moves the inliers onto their matches: the camera turned on the spot
+            R, errors = rotation_between(pose.points0, pose.points1, K)
+            turn = (R, float(np.median(errors))) if np.median(errors) < MIN_TRANSLATION_FLOW_PX else None
+        still = turn is not None or moved < MIN_TRANSLATION_FLOW_PX
+        fit = depth_agreement(pose.points0, pose.points1, pose.pose, K, d) if ok and not still else (None, None)
+        return ok, flow, moved, turn, *fit
 
     def explains(pose, matched) -> bool:  # most of the other pose's inliers lie within RANSAC's 1 pixel of it
         return float(np.mean(sampson_error(matched.points0, matched.points1, pose, K) < 1.0)) >= MIN_EXPLAINED
@@ -314,33 +228,42 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         if j == keyframe:
             continue
         ref = five_point_pose(key, images[j], K)
-        ok, flow, moved, scale, spread = assess(ref)
+        ok, flow, moved, turn, scale, spread = assess(ref)
         # blurred frames, a degenerate solution, or depths no one scale maps onto the network's: try tracks
-        if track and (not ok or (spread or 0.0) > MAX_DEPTH_SPREAD):
-            tracked = tracked_pose(images[keyframe], images[j], K)
+        if tracks is not None and (not ok or (spread or 0.0) > MAX_DEPTH_SPREAD):
+            tracked = tracks.pose(j)
             alternative = assess(tracked)
             tracked_ok, tracked_spread = alternative[0], alternative[-1]
             if tracked_ok and (not ok or ((tracked_spread or 0.0) <= MAX_DEPTH_SPREAD and explains(tracked.pose, ref))):
-                ref, (ok, flow, moved, scale, spread) = tracked, alternative
+                ref, (ok, flow, moved, turn, scale, spread) = tracked, alternative
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),
-               "translation_flow_px": round(moved, 2), "scale": None}
+               "translation_flow_px": round(moved, 2), "turn_px": None if turn is None else round(turn[1], 2),
+               "scale": None,
+               "through": tracks.through(j) if ref.matcher == "tracks" else None}
         rows.append(row)
         if not ok:
             continue
         g = torch.from_numpy(ref.pose.copy())
-        translation = moved >= MIN_TRANSLATION_FLOW_PX
+        translation = moved >= MIN_TRANSLATION_FLOW_PX and turn is None
         row["depth_spread"] = None if spread is None else round(spread, 3)
         if translation:
             g[:3, 3] *= float(net[j, :3, 3].norm()) if scale is None else scale
-        else:  # the direction is ill-conditioned: the rotation, with the network's translation
+        else:  # the direction is ill-conditioned: the rotation, the network's translation
             g[:3, 3] = net[j, :3, 3]
-        if scale is None:  # a length the matches did not fix (rotation-only rows among them): no longer
-            z = depth_at(ref.points0, d)  # than they show through the network's depth, where they move
-            seen = np.isfinite(z) & (z > 0)  # by `moved` px once the rotation is out
-            shown = translation_flow(ref.points0[seen], g.numpy(), K, z[seen]) if seen.any() else 0.0
-            if shown > moved:
-                g[:3, 3] *= moved / shown
+        if scale is None:  # a length the matches did not fix (rotation-only rows among them)
+            z = depth_at(ref.points0, d)
+            seen = np.isfinite(z) & (z > 0)
+            g = _no_longer_than_shown(g, ref.points0[seen], K, z[seen], moved)
+            if not translation and turn is not None and seen.sum() >= MIN_SCALE_POINTS:
+                # a turn on the spot instead of the five-point rotation, where it reprojects the inliers the closer
+                spun = g.clone()
+                spun[:3, :3] = torch.from_numpy(turn[0])
+                spun = _no_longer_than_shown(spun, ref.points0[seen], K, z[seen], turn[1])
+                p0, p1 = ref.points0[seen], ref.points1[seen]
+                if np.median(reprojection_error(p0, p1, spun.numpy(), K, z[seen])) < \
+                        np.median(reprojection_error(p0, p1, g.numpy(), K, z[seen])):
+                    g = spun
         if not bool(torch.isfinite(g).all()):
             continue
         poses[j], row["used"], row["translation"] = g, True, translation
@@ -395,7 +318,9 @@ def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[
     error of its inlier matches under it is at most ``max(REFINED_FACTOR x`` the five-point
     pose's own ``, REFINED_FLOOR_PX)``; a rotation-only one (its matches carry the network's depth)
     while their median reprojection error through that depth is at most ``REFINED_FACTOR x`` the
-    five-point pose's ``+ ROTATION_ONLY_SLACK_PX``. Else it gets the five-point pose back. Each row
+    five-point pose's ``+ ROTATION_ONLY_SLACK_PX``, and then the five-point rotation (22 SynthRoom
+    pairs of a camera held still: 0.054 degrees off, refined 0.066; the refined translation points
+    the better). Else it gets the five-point pose back. Each row
     gets ``refined``: True (kept), False (reverted), None (not a five-point pose).
 
     Args:
@@ -425,4 +350,6 @@ def keep_consistent(refined: torch.Tensor, five_point: torch.Tensor, rows: list[
                 row["refined"] = bool(error <= REFINED_FACTOR * m.median_px + ROTATION_ONLY_SLACK_PX)
             if not row["refined"]:
                 out[b, j] = five_point[b, j]
+            elif m.depth is not None:  # a turn on the spot: the matches' rotation, the refined translation
+                out[b, j, :3, :3] = five_point[b, j, :3, :3]
     return out

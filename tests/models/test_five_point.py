@@ -318,7 +318,9 @@ def test_a_camera_that_hardly_moves_keeps_the_network_translation_or_pose():
         images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
         poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
         row = rows[0]
-        assert row["inliers"] >= 100 and row["translation_flow_px"] < five_point.MIN_TRANSLATION_FLOW_PX, row
+        # once the rotation is out (the five-point one, or a turn on the spot fitted) under half a pixel
+        left = min(row["translation_flow_px"], math.inf if row["turn_px"] is None else row["turn_px"])
+        assert row["inliers"] >= 100 and left < five_point.MIN_TRANSLATION_FLOW_PX + 0.005, row  # rows round
         assert row["used"] is used and not row["translation"], row
         if used:
             assert row["flow_px"] >= five_point.MIN_FLOW_PX
@@ -549,3 +551,37 @@ def test_a_turn_on_the_spot_takes_the_pure_rotation_where_it_fits_the_matches_th
     assert turned < 0.01 and turned < 0.75 * rotation_deg(truth, five_point.pose)  # 0.006 against 0.011
     m = row["matches"]
     np.testing.assert_allclose(poses[1, :3, :3].numpy(), rotation_between(m.points0, m.points1, K)[0], atol=1e-9)
+
+
+def _matched(pose, points, noise: float, seed: int, matcher: str, fitted=None):
+    """A FivePointPose of ``points`` seen from the identity and from ``pose``, pixels off by ``noise``
+    px, carrying ``fitted`` (default ``pose``) as its pose."""
+    from deepv2cd.eval.classical import FivePointPose
+
+    rng = np.random.default_rng(seed)
+    p0, _ = _project(points, np.eye(4))
+    p1, _ = _project(points, pose)
+    p0, p1 = p0 + rng.normal(0, noise, p0.shape), p1 + rng.normal(0, noise, p1.shape)
+    g = (pose if fitted is None else fitted).copy()
+    g[:3, 3] /= np.linalg.norm(g[:3, 3])
+    return FivePointPose(g, len(p0), len(p0), p0, p1, matcher=matcher)
+
+
+def test_a_sift_pose_that_misfits_precise_tracks_gives_way_to_theirs():
+    from deepv2cd.models.five_point import MAX_MISFIT, misfit, prefers_tracks
+
+    rng = np.random.default_rng(7)
+    points = np.c_[rng.uniform(-2, 2, 400), rng.uniform(-1.5, 1.5, 400), rng.uniform(2, 8, 400)]
+    truth = _pose((0.01, 0.03, 0.0), (0.08, 0.0, 0.02))
+    tracks = _matched(truth, points, 0.05, 1, "tracks")
+    # SIFT keypoints a few tenths of a pixel off, and a pose bent 0.3 degrees towards something moving
+    bent = _pose((0.01 + math.radians(0.3), 0.03, 0.0), (0.08, 0.0, 0.02))
+    sift = _matched(truth, points[:150], 0.3, 2, "sift", fitted=bent)
+    assert misfit(sift.pose, tracks, K) > MAX_MISFIT
+    assert prefers_tracks(tracks, sift, K)
+    # ... unless the tracked pose misfits the SIFT matches by more still
+    assert not prefers_tracks(_matched(truth, points, 0.05, 1, "tracks", fitted=_pose((0.05, 0.03, 0.0),
+                                                                                    (0.08, 0.0, 0.02))), sift, K)
+    # both right: each fits the other's matches about as well as its own, and SIFT's stays
+    fair = _matched(truth, points[:150], 0.3, 2, "sift")
+    assert misfit(fair.pose, tracks, K) < MAX_MISFIT and not prefers_tracks(tracks, fair, K)

@@ -78,6 +78,11 @@ MIN_FLOW_PX = 0.5
 # rotation fitted to the inliers (:func:`~deepv2cd.eval.rotation.rotation_between`) that leaves them
 # closer than this is the pose's rotation then (a camera held still: see that module).
 MIN_TRANSLATION_FLOW_PX = 0.5
+# ... and within this many times the five-point pose's own median Sampson error: noise alone leaves a
+# pure rotation's reprojection error about twice that, a camera held still (SynthRoom, 1-5 mm steps)
+# 2.1-4.1 times, and a car creeping 2-3 cm a frame (the real traffic drive) 8-10 times, where the
+# five-point direction holds (1.9-4.1 degrees) and the pair is no turn on the spot.
+TURN_RESIDUAL_FACTOR = 5.0
 
 # Nor may the five-point rotation, taken out, leave the inliers moving much more than they do (by
 # MAX_FLOW_GAIN times, plus FLOW_SLACK_PX): a large turn cancelled by a large translation that
@@ -109,6 +114,15 @@ MAX_DEPTH_SPREAD = 0.6
 # stereo rig's chessboard pair (a wide baseline over a repeated pattern) the tracked pose was 3 degrees
 # and 119 degrees of direction off where SIFT's was 0.4 and 0.2, with a spread of 1.0-1.3.
 MIN_EXPLAINED = 0.5
+# A usable SIFT pose also gives way to a usable tracked one where it fits the tracks much the worse
+# (:func:`prefers_tracks`): it moves the tracked inliers off their epipolar lines by more than this
+# many times the tracked pose's own median Sampson error, while the tracked pose moves the SIFT
+# inliers off theirs by a smaller factor of the SIFT pose's own. On SynthRoom's sharp sequences 16 of the 18
+# pairs where both are reliable do so (factors 2-80, against 1.0-1.5 the other way: the SIFT inliers
+# include the walkers and blurred keypoints): the poses go from 0.42 / 16.0 degrees to 0.04 / 1.6.
+# On the real traffic drive none of 68 does (factors up to 1.75), where SIFT is the closer (1.84
+# degrees of direction against the tracks' 2.16).
+MAX_MISFIT = 2.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +164,21 @@ def _no_longer_than_shown(g: torch.Tensor, points0: np.ndarray, K, depth: np.nda
     return g
 
 
+def misfit(pose: np.ndarray, matched, K) -> float:
+    """How many times worse ``pose`` fits ``matched``'s inliers than ``matched``'s own pose does: the
+    ratio of their median Sampson errors (:func:`sampson_error`)."""
+    own = float(np.median(sampson_error(matched.points0, matched.points1, matched.pose, K)))
+    return float(np.median(sampson_error(matched.points0, matched.points1, pose, K))) / max(own, 1e-9)
+
+
+def prefers_tracks(tracked, sift, K) -> bool:
+    """Whether a usable tracked pose should replace a usable SIFT one: the SIFT pose fits the tracked
+    inliers more than :data:`MAX_MISFIT` times worse than their own pose, and worse than the tracked
+    pose fits the SIFT inliers (:func:`misfit` both ways)."""
+    sift_on_tracks = misfit(sift.pose, tracked, K)
+    return sift_on_tracks > MAX_MISFIT and misfit(tracked.pose, sift, K) < sift_on_tracks
+
+
 def usable(ref, flow_px: float, translation_flow_px: float) -> bool:
     """Whether a five-point pose may replace the network's: reliable (:attr:`FivePointPose.reliable`),
     its inliers moving by :data:`MIN_FLOW_PX` or more, and its rotation, taken out, not leaving them
@@ -183,8 +212,9 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         it would move the inliers, through the network's depth, by more than they move once the
         rotation is out: :func:`translation_flow`), ``matcher``
         (``"sift"``, or ``"tracks"`` where the SIFT pose was not :func:`usable`, or its depths
-        spread over :data:`MAX_DEPTH_SPREAD`, and the tracked corners' pose was usable (and
-        agreed), on frames of :data:`MIN_TRACKING_PIXELS` or more), ``through`` (the frame whose
+        spread over :data:`MAX_DEPTH_SPREAD` (and the tracked pose agreed), or it misfits the
+        tracked inliers (:data:`MAX_MISFIT`), and the tracked corners' pose was usable, on frames of
+        :data:`MIN_TRACKING_PIXELS` or more), ``through`` (the frame whose
         tracks were continued into this one, :meth:`~deepv2cd.eval.chains.KeyframeTracks.through`;
         None for direct tracks and SIFT), ``inliers``, ``inlier_ratio``,
         ``flow_px`` and ``translation_flow_px`` (the inliers' median displacement, and without the
@@ -216,7 +246,10 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         ok, turn = usable(pose, flow, moved), None
         if ok:  # a pure rotation that moves the inliers onto their matches: the camera turned on the spot
             R, errors = rotation_between(pose.points0, pose.points1, K)
-            turn = (R, float(np.median(errors))) if np.median(errors) < MIN_TRANSLATION_FLOW_PX else None
+            residual = float(np.median(errors))
+            own = float(np.median(sampson_error(pose.points0, pose.points1, pose.pose, K)))
+            if residual < MIN_TRANSLATION_FLOW_PX and residual < TURN_RESIDUAL_FACTOR * own:
+                turn = R, residual
         still = turn is not None or moved < MIN_TRANSLATION_FLOW_PX
         fit = depth_agreement(pose.points0, pose.points1, pose.pose, K, d) if ok and not still else (None, None)
         return ok, flow, moved, turn, *fit
@@ -230,11 +263,14 @@ def five_point_poses(images: torch.Tensor, intrinsics: torch.Tensor, depth: torc
         ref = five_point_pose(key, images[j], K)
         ok, flow, moved, turn, scale, spread = assess(ref)
         # blurred frames, a degenerate solution, or depths no one scale maps onto the network's: try tracks
-        if tracks is not None and (not ok or (spread or 0.0) > MAX_DEPTH_SPREAD):
+        # ... or a SIFT pose that the tracked corners' pose fits the matches of both the better
+        if tracks is not None:
             tracked = tracks.pose(j)
             alternative = assess(tracked)
             tracked_ok, tracked_spread = alternative[0], alternative[-1]
-            if tracked_ok and (not ok or ((tracked_spread or 0.0) <= MAX_DEPTH_SPREAD and explains(tracked.pose, ref))):
+            far = (spread or 0.0) > MAX_DEPTH_SPREAD
+            if tracked_ok and (not ok or ((tracked_spread or 0.0) <= MAX_DEPTH_SPREAD and (
+                    (far and explains(tracked.pose, ref)) or prefers_tracks(tracked, ref, K)))):
                 ref, (ok, flow, moved, turn, scale, spread) = tracked, alternative
         row = {"frame": j, "used": False, "translation": False, "matcher": ref.matcher, "inliers": ref.inliers,
                "inlier_ratio": round(ref.inlier_ratio, 3), "flow_px": round(flow, 2),

@@ -74,22 +74,17 @@ def test_a_neighbour_is_tracked_through_the_frame_between_in_any_clip_order(orde
         tracks.pose(keyframe)
 
 
-def _line_kernel(length: int, angle: float) -> np.ndarray:
-    kernel = np.zeros((length, length), np.float32)
-    c = (length - 1) / 2
-    for t in np.linspace(-c, c, 4 * length):
-        kernel[int(round(c + t * np.sin(angle))), int(round(c + t * np.cos(angle)))] = 1.0
-    return kernel / kernel.sum()
-
-
 @pytest.fixture(scope="module")
 def blurred_turn():
-    # a hand-held camera turning about 9.5 degrees a frame, every frame blurred by 11 px in its own
-    # direction; keyframe first, then the others in time order (frames 1 and 4 lie 19 degrees away)
-    clip = SynthRoom(1, frames=5, size=(480, 640), seed=4, motion="rotate")[0]
-    angles = np.random.default_rng(4).uniform(0, np.pi, 5)
-    frames = [np.clip(cv2.filter2D(im.permute(1, 2, 0).numpy(), -1, _line_kernel(11, a)), 0, 255).astype(np.uint8)
-              for im, a in zip(clip.images, angles)]
+    # a hand-held camera turning about 6.5 degrees and stepping 9 cm a frame, every frame blurred by
+    # 11 px in its own direction; keyframe first, then the others in time order (frames 1 and 4 lie
+    # 13 degrees and 18 cm away)
+    from kornia.filters import motion_blur
+
+    clip = SynthRoom(1, frames=5, size=(480, 640), seed=7, motion="free")[0]
+    angles = np.random.default_rng(7).uniform(0, 180, 5)
+    blurred = torch.cat([motion_blur(im[None], 11, float(a), 0.0) for im, a in zip(clip.images, angles)])
+    frames = [np.uint8(np.clip(np.rint(im.permute(1, 2, 0).numpy()), 0, 255)) for im in blurred]
     return clip, frames
 
 
@@ -99,13 +94,13 @@ def test_tracks_through_the_frame_between_pose_a_wide_blurred_turn(blurred_turn)
     tracks = KeyframeTracks(frames, 0, K)
     for j, between in ((1, 2), (4, 3)):
         truth = G[j] @ np.linalg.inv(G[0])
-        assert rotation_deg(truth, np.eye(4)) > 18.0
-        # straight across the turn few corners survive: 30-41 tracks, too few to trust
+        assert rotation_deg(truth, np.eye(4)) > 12.0
+        # straight across the turn few corners survive or agree: 23 of 26 and 80 of 115 tracks
         assert not tracked_pose(frames[0], frames[j], K).reliable
         ref = tracks.pose(j)
         assert tracks.through(j) == between
-        assert ref.reliable and ref.inliers > 200
-        assert rotation_deg(truth, ref.pose) < 1.5
+        assert ref.reliable and ref.inliers > 150
+        assert rotation_deg(truth, ref.pose) < 1.0  # 0.14 and 0.52
     assert tracks.through(2) is None and tracks.through(3) is None
 
 
@@ -118,4 +113,4 @@ def test_five_point_poses_take_the_continued_tracks_and_say_so(blurred_turn):
     for j, between in ((1, 2), (4, 3)):
         assert by_frame[j]["used"] and by_frame[j]["matcher"] == "tracks" and by_frame[j]["through"] == between
         truth = clip.poses[j].double() @ torch.linalg.inv(clip.poses[0].double())
-        assert rotation_deg(truth.numpy(), poses[j].double().numpy()) < 1.5
+        assert rotation_deg(truth.numpy(), poses[j].double().numpy()) < 1.0

@@ -337,6 +337,20 @@ def test_a_camera_that_hardly_moves_keeps_the_network_translation_or_pose():
             assert row["flow_px"] < five_point.MIN_FLOW_PX and torch.equal(poses, network) and "matches" not in row
 
 
+def _posed_pair(seed: int, truth: np.ndarray, network_pose: np.ndarray):
+    """:func:`five_point_poses` of the textured planes seen from the identity and from ``truth``, the
+    motion network saying ``network_pose``: ``(poses, rows, images, depth, network poses)``."""
+    rng = np.random.default_rng(seed)
+    textures = [_texture(rng) for _ in PLANES]
+    key, depth = render(np.eye(4), textures)
+    other, _ = render(truth, textures)
+    network = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    network[1] = torch.from_numpy(network_pose)
+    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
+    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    return poses, rows, images, depth, network
+
+
 def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_holds_its_rotation():
     """A camera held still (a 2 mm step and a small turn) whose network pose says it stepped 5 cm:
     the five-point rotation comes with that direction shortened until it moves the inliers, through
@@ -345,15 +359,8 @@ def test_a_still_camera_takes_no_more_translation_than_its_inliers_show_and_hold
     one that stays near the truth keeps its translation, with the matches' rotation."""
     from deepv2cd.models.five_point import ROTATION_ONLY_SLACK_PX, reprojection_error, translation_flow
 
-    rng = np.random.default_rng(3)
-    textures = [_texture(rng) for _ in PLANES]
-    key, depth = render(np.eye(4), textures)
     truth = _pose((0.0, 0.005, 0.0), (0.002, 0.0, 0.0))
-    other, _ = render(truth, textures)
-    network = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
-    network[1] = torch.from_numpy(_pose((0.0, 0.012, 0.0), (0.05, 0.0, 0.0)))
-    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
-    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    poses, rows, _, depth, network = _posed_pair(3, truth, _pose((0.0, 0.012, 0.0), (0.05, 0.0, 0.0)))
     row = rows[0]
     assert row["used"] and not row["translation"], row
     g = poses[1].numpy()
@@ -534,15 +541,8 @@ def test_a_turn_on_the_spot_takes_the_pure_rotation_where_it_fits_the_matches_th
     from deepv2cd.eval.classical import five_point_pose, sift_features
     from deepv2cd.eval.rotation import rotation_between
 
-    rng = np.random.default_rng(5)
-    textures = [_texture(rng) for _ in PLANES]
-    key, depth = render(np.eye(4), textures)
     truth = _pose((0.004, -0.006, 0.002), (0.0, 0.0, 0.0))
-    other, _ = render(truth, textures)
-    network = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
-    network[1] = torch.from_numpy(_pose((0.0, 0.01, 0.0), (0.03, 0.0, 0.01)))
-    images = torch.from_numpy(np.stack([key, other])).float()[:, None].expand(2, 3, 240, 320).contiguous()
-    poses, rows = five_point_poses(images, torch.tensor(K), torch.from_numpy(depth).float(), network)
+    poses, rows, images, _, _ = _posed_pair(5, truth, _pose((0.0, 0.01, 0.0), (0.03, 0.0, 0.01)))
     row = rows[0]
     assert row["used"] and not row["translation"] and row["turn_px"] < 0.5, row
     five_point = five_point_pose(sift_features(images[0]), images[1], K)

@@ -15,8 +15,9 @@ Each neighbour keeps the motion network's pose where the five-point pose is not 
 matcher) or its inliers hardly move (:data:`MIN_FLOW_PX`, :data:`MAX_FLOW_GAIN`): textureless
 frames and a camera that stands still fall back to the network. Where the inliers move but hardly
 without the rotation (a camera turning on the spot, :data:`MIN_TRANSLATION_FLOW_PX`), the
-neighbour takes the rotation with the network's translation: the pure rotation that moves the
-inliers onto their matches (:func:`deepv2cd.eval.rotation.rotation_between`) where one does. After
+neighbour takes the rotation with the network's translation: the five-point one, or the pure
+rotation fitted to the inliers (:func:`deepv2cd.eval.rotation.rotation_between`) where that fits
+them the better. After
 the photometric refinement, a refined pose that no longer fits the five-point inliers gets the
 five-point pose back, and a turn on the spot keeps the matches' rotation (:func:`keep_consistent`).
 
@@ -74,9 +75,10 @@ MIN_FLOW_PX = 0.5
 # The translation's direction needs the inliers to move by this much once the rotation is taken out
 # (median, pixels): below, it is ill-conditioned (a 1 cm step before a rendered room, 0.17 px left
 # after the rotation, pointed 90 degrees off), and the pose takes the rotation with the network's
-# translation. On the traffic drive, pairs at 0.54-1.0 px point within 1.7-5.3 degrees. A pure
-# rotation fitted to the inliers (:func:`~deepv2cd.eval.rotation.rotation_between`) that leaves them
-# closer than this is the pose's rotation then (a camera held still: see that module).
+# translation. On the traffic drive, pairs at 0.54-1.0 px point within 1.7-5.3 degrees. So is a pair
+# that a pure rotation fitted to the inliers (:func:`~deepv2cd.eval.rotation.rotation_between`)
+# leaves closer than this (a turn on the spot), and that fit is its rotation where it reprojects the
+# inliers through the network's depth the closer (a camera held still: see that module).
 MIN_TRANSLATION_FLOW_PX = 0.5
 # ... and within this many times the five-point pose's own median Sampson error: noise alone leaves a
 # pure rotation's reprojection error about twice that, a camera held still (SynthRoom, 1-5 mm steps)

@@ -72,6 +72,8 @@ def test_a_neighbour_is_tracked_through_the_frame_between_in_any_clip_order(orde
         KeyframeTracks(_views([0, 3]), 2, (300.0, 300.0, 159.5, 119.5))
     with pytest.raises(ValueError, match="neighbour"):
         tracks.pose(keyframe)
+    with pytest.raises(ValueError, match="neighbour"):
+        tracks.through(keyframe)
 
 
 @pytest.fixture(scope="module")

@@ -29,9 +29,9 @@ from ._opencv import grey_uint8, need_cv2
 from .classical import FivePointPose, best_tracked, pose_from_matches, track_smoothings
 from .tracking import extend_tracks, track_corners
 
-# A neighbour is tracked through another frame where that path's longer hop (the pixels the
-# keyframe's corners move, median) is under this share of the direct motion: a frame on the other
-# side of the keyframe, or one as far away, splits nothing. Tracks continued through a frame
+# A neighbour is tracked through another frame where that path's longer hop (the shift between the
+# two frames' pictures, :func:`image_shift`) is under this share of the direct shift: a frame on the
+# other side of the keyframe, or one as far away, splits nothing. Tracks continued through a frame
 # accumulate the errors of both hops, so a short detour gains nothing.
 BRIDGE_SHARE = 0.75
 # Frames whose pictures lie closer than this (pixels at their size) are tracked directly.
@@ -103,6 +103,8 @@ class KeyframeTracks:
         return best
 
     def _solve(self, j: int) -> tuple[FivePointPose, list[Tracks], int | None]:
+        if j == self.keyframe:
+            raise ValueError(f"j: expected a neighbour, got the keyframe ({j})")
         if j not in self._best:
             candidates, through = [self.direct(j)], self.bridge(j)
             if through is not None:  # the bridge's own tracks (direct or continued), on into j
@@ -121,8 +123,6 @@ class KeyframeTracks:
     def pose(self, j: int) -> FivePointPose:
         """Frame ``j``'s tracked pose relative to the keyframe (``matcher`` ``"tracks"``), the better of
         the direct tracks' and, where there is a :meth:`bridge`, the tracks continued through it."""
-        if j == self.keyframe:
-            raise ValueError(f"j: expected a neighbour, got the keyframe ({j})")
         return self._solve(j)[0]
 
     def through(self, j: int) -> int | None:

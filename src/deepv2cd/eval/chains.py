@@ -12,7 +12,7 @@ translation direction on blurred frames, and from 0.72 / 5.2 to 0.09 / 3.9 on sh
 neighbour the frame that splits its motion best (:meth:`KeyframeTracks.bridge`: the clip need not
 be in time order, as datasets put the keyframe first) and continues that frame's tracks into the
 neighbour (:func:`~deepv2cd.eval.tracking.extend_tracks`). Of the direct and the continued tracks'
-poses the one that fits all their tracks the best wins (:func:`~deepv2cd.eval.classical.best_tracked`).
+poses the one that fits all their tracks the best wins (:func:`~deepv2cd.eval.classical.tracked_poses`).
 
 Example:
     >>> tracks = KeyframeTracks(images, keyframe=2, K=(525.0, 525.0, 319.5, 239.5))  # doctest: +SKIP
@@ -26,8 +26,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._opencv import grey_uint8, need_cv2
-from .classical import FivePointPose, best_tracked, pose_from_matches, track_smoothings
-from .tracking import extend_tracks, track_corners
+from .classical import FivePointPose, track_smoothings, tracked_poses
+from .tracking import SMOOTHED_PASS_SIGMA, extend_tracks, track_corners
 
 # A neighbour is tracked through another frame where that path's longer hop (the shift between the
 # two frames' pictures, :func:`image_shift`) is under this share of the direct shift: a frame on the
@@ -54,13 +54,13 @@ class KeyframeTracks:
         smoothing, threshold_px: as in :func:`~deepv2cd.eval.classical.tracked_pose`.
     """
 
-    def __init__(self, images: Sequence, keyframe: int, K, smoothing: float | None = None,
+    def __init__(self, images: Sequence, keyframe: int, K, smoothing: float = SMOOTHED_PASS_SIGMA,
                  threshold_px: float = 1.0):
         if not 0 <= keyframe < len(images):
             raise ValueError(f"keyframe: expected an index in [0, {len(images) - 1}], got {keyframe}")
         self.images, self._grey = images, {}
         self.keyframe, self.K, self.threshold_px = keyframe, K, threshold_px
-        self.smoothings = track_smoothings() if smoothing is None else track_smoothings(smoothing)
+        self.smoothings = track_smoothings(smoothing)
         self._direct: dict[int, list[Tracks]] = {}
         self._best: dict[int, tuple[FivePointPose, list[Tracks], int | None]] = {}
         self._shift: dict[tuple[int, int], float] = {}
@@ -113,9 +113,7 @@ class KeyframeTracks:
                     kept, p2 = extend_tracks(self.grey(through), self.grey(j), p1, smoothing=sigma)
                     continued.append((p0[kept], p2[kept]))
                 candidates.append(continued)
-            tracks = [t for c in candidates for t in c]
-            poses = [pose_from_matches(p0, p1, self.K, self.threshold_px, matcher="tracks") for p0, p1 in tracks]
-            win = best_tracked(poses, tracks, self.K, self.threshold_px)
+            poses, win = tracked_poses([t for c in candidates for t in c], self.K, self.threshold_px)
             chosen = win // len(self.smoothings)
             self._best[j] = poses[win], candidates[chosen], (through if chosen else None)
         return self._best[j]

@@ -355,8 +355,8 @@ def tracked_pose(image0, image1, K, threshold_px: float = 1.0, smoothing: float 
     """
     grey0, grey1 = _grey_uint8(image0), _grey_uint8(image1)  # once for both passes
     tracks = [track_corners(grey0, grey1, smoothing=sigma, **options) for sigma in track_smoothings(smoothing)]
-    poses = [pose_from_matches(p0, p1, K, threshold_px, matcher="tracks") for p0, p1 in tracks]
-    return poses[best_tracked(poses, tracks, K, threshold_px)]
+    poses, best = tracked_poses(tracks, K, threshold_px)
+    return poses[best]
 
 
 def track_smoothings(smoothing: float = SMOOTHED_PASS_SIGMA) -> tuple[float, ...]:
@@ -364,22 +364,27 @@ def track_smoothings(smoothing: float = SMOOTHED_PASS_SIGMA) -> tuple[float, ...
     return (0.0, smoothing) if smoothing > 0 else (0.0,)
 
 
-def best_tracked(poses: list[FivePointPose], tracks: list[tuple[np.ndarray, np.ndarray]], K,
-                 threshold_px: float = 1.0) -> int:
-    """Which of several sets of tracks' poses to take: of the reliable ones (all that have a pose,
-    where none is), the one with the lowest :func:`selection_cost` for tracks over all the sets'
-    matches together (the first pose where there is one, or none).
+def tracked_poses(tracks: list[tuple[np.ndarray, np.ndarray]], K,
+                  threshold_px: float = 1.0) -> tuple[list[FivePointPose], int]:
+    """Each set of tracks' pose (:func:`pose_from_matches`), and which of them to take: of the
+    reliable ones (all that have a pose, where none is), the one with the lowest
+    :func:`selection_cost` for tracks over all the sets' matches together.
 
     Args:
-        poses: :func:`pose_from_matches` of each set; tracks: the sets, ``(points0, points1)`` each.
+        tracks: the sets, ``(points0, points1)`` each; K, threshold_px: as in :func:`pose_from_matches`.
+
+    Returns:
+        ``(poses, best)``: one :class:`FivePointPose` per set, and the index of the one to take (0
+        where none has a pose).
     """
+    poses = [pose_from_matches(p0, p1, K, threshold_px, matcher="tracks") for p0, p1 in tracks]
     # a reliable pass before one that is not (smoothing can leave too few tracks to trust)
     found = [i for i, p in enumerate(poses) if p.reliable] or [i for i, p in enumerate(poses) if p.pose is not None]
     if len(found) < 2:
-        return found[0] if found else 0
+        return poses, (found[0] if found else 0)
     union0, union1 = np.concatenate([t[0] for t in tracks]), np.concatenate([t[1] for t in tracks])
-    return min(found, key=lambda i: selection_cost(union0, union1, _essential(poses[i].pose), K, threshold_px,
-                                                   "tracks"))
+    return poses, min(found, key=lambda i: selection_cost(union0, union1, _essential(poses[i].pose), K,
+                                                          threshold_px, "tracks"))
 
 
 def rotation_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -222,6 +222,8 @@ def test_lidar_poses_command_writes_the_file_and_refuses_bad_scans(drive_without
     assert "must be frames 0, 1, 2" in capsys.readouterr().err
     assert main(["lidar-poses", "--root", str(tmp_path / "nowhere")]) == 2
     assert "drive folder not found" in capsys.readouterr().err
+    assert main(["lidar-poses", "--root", str(drive), "--hops", "0"]) == 2
+    assert "--hops: expected a whole number >= 1" in capsys.readouterr().err
 
 
 def test_lidar_poses_of_the_real_drive_are_consistent_and_beat_identity(shared_data, tmp_path):
@@ -234,6 +236,11 @@ def test_lidar_poses_of_the_real_drive_are_consistent_and_beat_identity(shared_d
     report = write_lidar_poses(drive, out_dir=tmp_path, verbose=False)
     fb = report["forward_backward"]
     assert fb["pair_translation_m"]["mean"] < 0.01 and fb["pair_rotation_deg"]["mean"] < 0.05
+    # against the images' own five-point poses, consecutive frames: 0.012 degrees and 0.86 of direction
+    # (the chain of consecutive registrations alone: 0.028 and 1.86)
+    check = report["five_point_check"]["1_frames"]
+    assert check["pairs"] >= 40, check
+    assert check["rotation_deg"]["mean"] < 0.02 and check["direction_deg"]["mean"] < 1.2, check
     moving = [r for r in report["warp_check"]["per_pair"] if r["pair"][0] < 48]  # the car still rolls
     assert np.mean([r["ratio"] for r in moving]) < 0.9
     assert all(r["ratio"] < 1.0 for r in moving)
@@ -244,9 +251,9 @@ def test_lidar_poses_of_the_real_drive_are_consistent_and_beat_identity(shared_d
 
 def five_point_poses_agree_with_the_lidar(drive, poses_file):
     """The classical poses `predict` starts from, on real creeping traffic, against these lidar poses:
-    every keyframe-to-neighbour rotation within 0.15 degrees and every direction within 6, and the
-    rotation within 0.06 degrees on average (0.042 here; identity poses 0.051, plain RANSAC's
-    unrefined best sample 0.071)."""
+    every keyframe-to-neighbour rotation within 0.06 degrees and every direction within 2, and on
+    average 0.025 degrees and 1 degree (here 0.016 and 0.60; against the chain of consecutive
+    registrations alone 0.043 and 1.53, at worst 0.081 and 4.2)."""
     from deepv2cd.data.kitti_calib import load_kitti_calibration
     from deepv2cd.data.raster import read_rgb
     from deepv2cd.eval.classical import direction_deg, five_point_pose, rotation_deg
@@ -263,5 +270,5 @@ def five_point_poses_agree_with_the_lidar(drive, poses_file):
             truth = w2c[j] @ np.linalg.inv(w2c[k])
             errors.append((rotation_deg(truth, ref.pose), direction_deg(ref.pose, truth)))
     errors = np.array(errors)
-    assert errors[:, 0].max() < 0.15 and errors[:, 1].max() < 6.0, errors
-    assert errors[:, 0].mean() < 0.06, errors
+    assert errors[:, 0].max() < 0.06 and errors[:, 1].max() < 2.0, errors
+    assert errors[:, 0].mean() < 0.025 and errors[:, 1].mean() < 1.0, errors

@@ -7,8 +7,9 @@ import argparse
 NAME = "lidar-poses"
 HELP = "camera poses of KITTI raw drives from their velodyne scans (for drives without OXTS)"
 DESCRIPTION = """Register the consecutive velodyne scans of a KITTI raw drive (generalized ICP, trimmed so that
-moving vehicles do not pull the estimate), chain them, and convert them with the day's calibration
-into poses of the rectified camera. Writes <drive>_sync/poses_lidar_image_02.txt in KITTI odometry
+moving vehicles do not pull the estimate), chain them, register each scan to the next --hops scans
+too and fuse all the motions in a pose graph, and convert them with the day's calibration into
+poses of the rectified camera. Writes <drive>_sync/poses_lidar_image_02.txt in KITTI odometry
 format (camera-to-world, world = first frame's camera, one line per frame) and a JSON report beside
 it: forward/backward agreement, ATE/RPE between the two, and the warp check (lidar points of each
 frame looked up in the next with these poses vs identity poses). KITTIRaw reads the file for a
@@ -28,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-check", action="store_true", help="skip the warp check on the images")
     parser.add_argument("--voxel", type=float, default=None, help="down-sampling resolution in metres (default 0.25)")
     parser.add_argument("--min-range", type=float, default=None, help="ignore points nearer than this (default 3 m)")
+    parser.add_argument("--hops", type=int, default=None,
+                        help="register each scan to the next N scans and fuse them in a pose graph "
+                             "(default 8; 1: consecutive scans only, about 8x faster)")
 
 
 def run(args) -> int:
@@ -44,6 +48,10 @@ def run(args) -> int:
         config = dataclasses.replace(config, voxel=args.voxel)
     if args.min_range is not None:
         config = dataclasses.replace(config, min_range=args.min_range)
+    if args.hops is not None:
+        if args.hops < 1:
+            raise ValueError(f"--hops: expected a whole number >= 1, got {args.hops}")
+        config = dataclasses.replace(config, hops=args.hops)
     for drive in find_drives(args.root):
         out = Path(args.out) / drive.parent.name / drive.name if args.out else None
         write_lidar_poses(drive, camera=args.camera, out_dir=out, config=config, backward=not args.no_backward,

@@ -94,6 +94,46 @@ def warp_check(drive_dir: Path, poses: np.ndarray, scans: list[np.ndarray], cali
     return rows
 
 
+# The five-point check compares camera motions of frames this many apart, where the lidar poses
+# move the camera at least MIN_CHECK_STEP_M a frame: a direction needs a step to be one.
+CHECK_HOPS = (1, 2, 3)
+MIN_CHECK_STEP_M = 0.05
+
+
+def five_point_check(drive_dir: Path, poses: np.ndarray, calib, hops: tuple[int, ...] = CHECK_HOPS) -> dict:
+    """How far the camera's motion by these poses lies from SIFT + five-point RANSAC on the images (a
+    sensor independent of the lidar): per frame gap in ``hops``, the mean and median rotation and
+    translation direction differences (degrees) over the pairs that moved at least
+    :data:`MIN_CHECK_STEP_M` a frame and whose five-point pose is reliable."""
+    from ..eval.classical import direction_deg, five_point_pose, rotation_deg, sift_features
+
+    image_dir = drive_dir / f"image_0{calib.camera}" / "data"
+    paths = [image_dir / f"{k:010d}.png" for k in range(len(poses))]
+    features: dict[int, object] = {}
+
+    def feature(k: int):
+        if k not in features:
+            features[k] = sift_features(read_rgb(paths[k]))
+        return features[k]
+
+    report = {}
+    for h in hops:
+        rot, direction = [], []
+        for k in range(len(poses) - h):
+            motion = poses[k + h] @ np.linalg.inv(poses[k])
+            moved = np.linalg.norm(motion[:3, 3]) >= MIN_CHECK_STEP_M * h
+            if not (moved and paths[k].is_file() and paths[k + h].is_file()):
+                continue
+            ref = five_point_pose(feature(k), feature(k + h), calib.intrinsics)
+            if ref.reliable:
+                rot.append(rotation_deg(motion, ref.pose))
+                direction.append(direction_deg(ref.pose, motion))
+        report[f"{h}_frames"] = {"pairs": len(rot)} | ({} if not rot else {
+            "rotation_deg": {"mean": float(np.mean(rot)), "median": float(np.median(rot))},
+            "direction_deg": {"mean": float(np.mean(direction)), "median": float(np.median(direction))}})
+    return report
+
+
 def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: str | os.PathLike | None = None,
                       config: RegistrationConfig | None = None, backward: bool = True,
                       check_images: bool = True, verbose: bool = True) -> dict:
@@ -105,7 +145,7 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         out_dir: write into this folder instead of the drive folder (same file names).
         config: :class:`RegistrationConfig`.
         backward: also register the drive in reverse and report the agreement.
-        check_images: run the warp check on the images of ``image_0X``.
+        check_images: run the warp check and the five-point check on the images of ``image_0X``.
     """
     drive_dir = Path(drive_dir)
     config = config or RegistrationConfig()
@@ -118,7 +158,9 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         "drive": drive_dir.name,
         "camera": camera,
         "frames": len(frames),
-        "method": "small_gicp GICP scan-to-scan, constant-velocity start, trimmed re-alignment",
+        "method": ("small_gicp GICP scan-to-scan, constant-velocity start, trimmed re-alignment"
+                   + (f"; each scan also registered to the next {config.hops} and the motions fused by a pose "
+                      "graph (gtsam, Cauchy kernel)" if config.hops > 1 else "")),
         "config": dataclasses.asdict(config),
         "inlier_fraction": {"mean": float(inliers.mean()), "min": float(inliers.min())},
     }
@@ -134,6 +176,7 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         report["warp_check"] = {"pairs": len(rows), "ratio_mean": float(ratios.mean()),
                                 "ratio_max": float(ratios.max()), "pairs_better": int((ratios < 1).sum()),
                                 "per_pair": rows}
+        report["five_point_check"] = five_point_check(drive_dir, poses, calib)
     report["seconds"] = round(time.perf_counter() - start, 2)
     target = lidar_pose_file(Path(out_dir) if out_dir else drive_dir, camera)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -148,5 +191,9 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         if warp:
             parts.append(f"warp error lidar poses / identity: mean {warp['ratio_mean']:.2f}, "
                          f"worst {warp['ratio_max']:.2f}, better on {warp['pairs_better']} of {warp['pairs']} pairs")
+        check = (report.get("five_point_check") or {}).get("1_frames", {})
+        if "direction_deg" in check:
+            parts.append(f"against five-point poses of the images: {check['rotation_deg']['mean']:.3f} deg of "
+                         f"rotation, {check['direction_deg']['mean']:.2f} deg of direction ({check['pairs']} pairs)")
         print("; ".join(parts), file=sys.stderr)
     return report

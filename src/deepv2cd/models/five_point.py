@@ -83,7 +83,8 @@ MIN_TRANSLATION_FLOW_PX = 0.5
 # ... and within this many times the five-point pose's own median Sampson error: noise alone leaves a
 # pure rotation's reprojection error about twice that, a camera held still (SynthRoom, 1-5 mm steps)
 # 2.1-4.1 times, and a car creeping 2-3 cm a frame (the real traffic drive) 8-10 times, where the
-# five-point direction holds (1.9-4.1 degrees) and the pair is no turn on the spot.
+# five-point direction holds (1.9-4.1 degrees against the chained lidar poses) and the pair is no
+# turn on the spot.
 TURN_RESIDUAL_FACTOR = 5.0
 
 # Nor may the five-point rotation, taken out, leave the inliers moving much more than they do (by
@@ -122,8 +123,8 @@ MIN_EXPLAINED = 0.5
 # inliers off theirs by a smaller factor of the SIFT pose's own. On SynthRoom's sharp sequences 16 of the 18
 # pairs where both are reliable do so (factors 2-80, against 1.0-1.5 the other way: the SIFT inliers
 # include the walkers and blurred keypoints): the poses go from 0.42 / 16.0 degrees to 0.04 / 1.6.
-# On the real traffic drive none of 68 does (factors up to 1.75), where SIFT is the closer (1.84
-# degrees of direction against the tracks' 2.16).
+# On the real traffic drive none of 68 does (factors up to 1.75), where the two are about as close to
+# the lidar poses (0.81 degrees of direction against the tracks' 0.76).
 MAX_MISFIT = 2.0
 
 

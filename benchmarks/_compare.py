@@ -71,7 +71,7 @@ def compare(checkpoints: list[str], out: Path, evaluate: Callable[[str], dict], 
 
 def ensure_lidar_poses(drive_root: Path, poses_root: str | Path) -> None:
     """Write the real drive's lidar poses under ``poses_root`` (as ``deepv2cd lidar-poses --out``) unless
-    they are there: about 2 min, once."""
+    they are there: about 75 s, once."""
     from deepv2cd.data.kitti_lidar_poses import find_drives, lidar_pose_file, write_lidar_poses
 
     for drive in find_drives(drive_root):

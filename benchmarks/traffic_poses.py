@@ -24,7 +24,7 @@ are a fair test, the depth is not, and no depth figure is reported.
     python benchmarks/traffic_poses.py --checkpoint weights/deepv2cd-driving \\
         [--checkpoint weights/deepv2d-driving] [--poses-root runs/kitti_poses] [--every 3] [--out PATH]
 
-The lidar poses are written under ``--poses-root`` first when they are not there (about 2 min).
+The lidar poses are written under ``--poses-root`` first when they are not there (about 75 s).
 """
 
 from __future__ import annotations

@@ -21,7 +21,9 @@ from deepv2cd.data.lidar_odometry import (
     consistency_report,
     evo_trajectory_errors,
     lidar_odometry,
+    prepare_scan,
     register_pair,
+    registrations,
 )
 from deepv2cd.io.poses import rigid_inverse, save_poses_kitti
 
@@ -115,6 +117,24 @@ def test_the_odometry_chain_follows_a_curving_drive():
     for est, T in zip(chain, truth):
         t_err, r_err = motion_error(est, T)
         assert t_err < 0.05 and r_err < 0.1
+
+
+def test_scans_prepared_once_register_as_the_raw_points_do_and_every_pair_reports_progress():
+    rng = np.random.default_rng(5)
+    world = street(rng, n=8000)
+    truth = [_se3(yaw_deg=0.5 * k, t=(0.6 * k, 0.0, 0.0)) for k in range(6)]
+    scans = [in_frame(world, T) + rng.normal(0, 0.01, world.shape) for T in truth]
+    raw = register_pair(scans[0], scans[2])
+    prepared = register_pair(prepare_scan(scans[0]), prepare_scan(scans[2]))
+    np.testing.assert_array_equal(raw[0], prepared[0])
+    assert raw[1] == prepared[1]
+    calls = []
+    lidar_odometry(scans, RegistrationConfig(hops=3), progress=lambda done, total: calls.append((done, total)))
+    # 5 consecutive pairs, then 0-2, 0-3, 1-3, 1-4, 2-4, 2-5, 3-5
+    assert registrations(6, 3) == 12 and registrations(6, 1) == 5
+    assert calls == [(k, 12) for k in range(1, 13)]
+    with pytest.raises(ValueError, match="too few points between 3.0 and 80.0 m"):
+        prepare_scan(scans[0][:50])
 
 
 def test_camera_poses_are_the_velodyne_motion_seen_from_the_camera():

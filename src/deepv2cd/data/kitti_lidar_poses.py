@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ..io.poses import save_poses_kitti
 from ..utils.atomic import atomic_write_text
@@ -29,6 +30,7 @@ from .lidar_odometry import (
     consistency_report,
     lidar_odometry,
     photometric_errors,
+    registrations,
     visible_points,
 )
 from .raster import read_rgb
@@ -134,6 +136,11 @@ def five_point_check(drive_dir: Path, poses: np.ndarray, calib, hops: tuple[int,
     return report
 
 
+def _advance(bar):
+    """A ``progress(done, total)`` callback that moves ``bar`` by one registration a call."""
+    return lambda done, total: bar.update(1)
+
+
 def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: str | os.PathLike | None = None,
                       config: RegistrationConfig | None = None, backward: bool = True,
                       check_images: bool = True, verbose: bool = True) -> dict:
@@ -152,7 +159,11 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
     calib = load_kitti_calibration(drive_dir.parent, camera, imu=False)
     start = time.perf_counter()
     frames, scans = read_drive_scans(drive_dir)
-    T_w_velo, inliers = lidar_odometry(scans, config)
+    passes = 2 if backward else 1
+    bar = tqdm(total=passes * registrations(len(scans), config.hops), desc=f"register {drive_dir.name}",
+               unit="pair", disable=not verbose, file=sys.stderr, leave=False)
+    progress = _advance(bar)
+    T_w_velo, inliers = lidar_odometry(scans, config, progress)
     poses = camera_poses_from_lidar(T_w_velo, calib.T_cam_velo)
     report: dict = {
         "drive": drive_dir.name,
@@ -165,11 +176,12 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         "inlier_fraction": {"mean": float(inliers.mean()), "min": float(inliers.min())},
     }
     if backward:
-        T_back, _ = lidar_odometry(scans[::-1], config)
+        T_back, _ = lidar_odometry(scans[::-1], config, progress)
         # re-index the reversed chain so that frame 0 is the world again
         T_back = T_back[::-1]
         T_back = np.linalg.inv(T_back[0]) @ T_back
         report["forward_backward"] = consistency_report(poses, camera_poses_from_lidar(T_back, calib.T_cam_velo))
+    bar.close()
     if check_images:
         rows = warp_check(drive_dir, poses, scans, calib)
         ratios = np.array([r["ratio"] for r in rows])

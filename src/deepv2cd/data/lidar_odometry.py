@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -81,12 +82,40 @@ def _crop(points: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
     return points[(r > cfg.min_range) & (r < cfg.max_range)]
 
 
-def register_pair(target: np.ndarray, source: np.ndarray, init: np.ndarray | None = None,
-                  config: RegistrationConfig | None = None) -> tuple[np.ndarray, float]:
+@dataclass
+class PreparedScan:
+    """A scan as the registration reads it (:func:`prepare_scan`): cropped to the config's ranges,
+    down-sampled, with its covariances and search trees. Preparing each scan once saves a third of
+    the time of a drive, where each scan is registered to several others."""
+
+    cloud: Any  # small_gicp.PointCloud
+    tree: Any  # small_gicp.KdTree
+    points: np.ndarray  # [M, 3] the down-sampled points
+    nearest: Any = None  # scipy.spatial.cKDTree of ``points``, built when the scan is first a target
+
+
+def prepare_scan(points: np.ndarray, config: RegistrationConfig | None = None) -> PreparedScan:
+    """``points`` ``[P, >=3]`` (metres) ready for :func:`register_pair`.
+
+    Raises:
+        ValueError: fewer than 100 points between ``config.min_range`` and ``config.max_range``.
+    """
+    sg = _need_small_gicp()
+    config = config or RegistrationConfig()
+    kept = _crop(points, config)
+    if len(kept) < 100:
+        raise ValueError(f"a scan has too few points between {config.min_range} and {config.max_range} m "
+                         f"to register ({len(kept)})")
+    cloud, tree = sg.preprocess_points(kept, downsampling_resolution=config.voxel, num_threads=1)
+    return PreparedScan(cloud, tree, cloud.points()[:, :3])
+
+
+def register_pair(target: np.ndarray | PreparedScan, source: np.ndarray | PreparedScan,
+                  init: np.ndarray | None = None, config: RegistrationConfig | None = None) -> tuple[np.ndarray, float]:
     """``T_target_source`` (``[4, 4]``, source points -> target frame) of two scans, and the inlier fraction.
 
     Args:
-        target, source: ``[P, >=3]`` points (metres).
+        target, source: ``[P, >=3]`` points (metres), or scans from :func:`prepare_scan` with the same config.
         init: initial ``T_target_source`` (identity when None).
         config: :class:`RegistrationConfig`.
 
@@ -95,34 +124,37 @@ def register_pair(target: np.ndarray, source: np.ndarray, init: np.ndarray | Non
     """
     sg = _need_small_gicp()
     config = config or RegistrationConfig()
-    tgt, src = _crop(target, config), _crop(source, config)
-    if len(tgt) < 100 or len(src) < 100:
-        raise ValueError(f"a scan has too few points between {config.min_range} and {config.max_range} m "
-                         f"to register ({len(tgt)} and {len(src)})")
+    tgt = target if isinstance(target, PreparedScan) else prepare_scan(target, config)
+    src = source if isinstance(source, PreparedScan) else prepare_scan(source, config)
     T = np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
-    tgt_cloud, tgt_tree = sg.preprocess_points(tgt, downsampling_resolution=config.voxel, num_threads=1)
-    src_cloud, _ = sg.preprocess_points(src, downsampling_resolution=config.voxel, num_threads=1)
 
     def align(cloud) -> np.ndarray:
-        result = sg.align(tgt_cloud, cloud, tgt_tree, init_T_target_source=T, registration_type="GICP",
+        result = sg.align(tgt.cloud, cloud, tgt.tree, init_T_target_source=T, registration_type="GICP",
                           max_correspondence_distance=config.max_distance, max_iterations=config.iterations,
                           num_threads=1)
         return np.asarray(result.T_target_source)
 
-    T = align(src_cloud)
+    T = align(src.cloud)
     if config.trim <= 0:
         return T, 1.0
     # Trimming: the static scene agrees after the first alignment, moving objects do not.
-    from scipy.spatial import cKDTree
+    if tgt.nearest is None:
+        from scipy.spatial import cKDTree
 
-    src_points = src_cloud.points()[:, :3]
-    moved = src_points @ T[:3, :3].T + T[:3, 3]
-    distance, _ = cKDTree(tgt_cloud.points()[:, :3]).query(moved)
+        tgt.nearest = cKDTree(tgt.points)
+    moved = src.points @ T[:3, :3].T + T[:3, 3]
+    distance, _ = tgt.nearest.query(moved)
     keep = distance <= config.trim * max(float(np.median(distance)), 1e-3)
     inliers = float(keep.mean())
-    trimmed = sg.PointCloud(src_points[keep])
+    trimmed = sg.PointCloud(src.points[keep])
     sg.estimate_covariances(trimmed, num_neighbors=10, num_threads=1)
     return align(trimmed), inliers
+
+
+def registrations(num_scans: int, hops: int) -> int:
+    """How many pairs :func:`lidar_odometry` registers: the consecutive ones, then each scan's next
+    ``hops - 1`` after the following one."""
+    return sum(min(hops, num_scans - 1 - k) for k in range(num_scans - 1))
 
 
 def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | None = None,
@@ -138,31 +170,51 @@ def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | Non
     Args:
         scans: N scans ``[P, >=3]`` in time order.
         config: :class:`RegistrationConfig`.
-        progress: optional callable ``progress(k, N)``, once per scan registered.
+        progress: optional callable ``progress(done, total)``, once per pair registered
+            (:func:`registrations` of them).
     """
     if len(scans) < 2:
         raise ValueError(f"lidar odometry needs at least 2 scans, got {len(scans)}")
     config = config or RegistrationConfig()
+    total, done = registrations(len(scans), config.hops), 0
+    prepared: dict[int, PreparedScan] = {}
+
+    def scan(k: int) -> PreparedScan:  # the scans of the registrations at hand, each prepared once
+        if k not in prepared:
+            prepared[k] = prepare_scan(scans[k], config)
+        return prepared[k]
+
+    def forget_before(k: int) -> None:
+        for old in [i for i in prepared if i < k]:
+            del prepared[old]
+
     poses = [np.eye(4)]
     inliers = []
     motion = np.eye(4)
     edges = []
     for k in range(1, len(scans)):
-        motion, fraction = register_pair(scans[k - 1], scans[k], init=motion, config=config)
+        forget_before(k - 1)
+        motion, fraction = register_pair(scan(k - 1), scan(k), init=motion, config=config)
         poses.append(poses[-1] @ motion)
         inliers.append(fraction)
         edges.append((k - 1, k, motion))
+        done += 1
         if progress is not None:
-            progress(k, len(scans))
+            progress(done, total)
     chain = np.stack(poses)
     if config.hops == 1:
         return chain, np.asarray(inliers)
     from .pose_graph import fuse_motions
 
+    prepared.clear()
     for k in range(len(scans) - 2):
+        forget_before(k)
         for j in range(k + 2, min(k + config.hops, len(scans) - 1) + 1):
             start = rigid_inverse(chain[k]) @ chain[j]
-            edges.append((k, j, register_pair(scans[k], scans[j], init=start, config=config)[0]))
+            edges.append((k, j, register_pair(scan(k), scan(j), init=start, config=config)[0]))
+            done += 1
+            if progress is not None:
+                progress(done, total)
     return fuse_motions(chain, edges), np.asarray(inliers)
 
 

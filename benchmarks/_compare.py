@@ -71,11 +71,22 @@ def compare(checkpoints: list[str], out: Path, evaluate: Callable[[str], dict], 
 
 def ensure_lidar_poses(drive_root: Path, poses_root: str | Path) -> None:
     """Write the real drive's lidar poses under ``poses_root`` (as ``deepv2cd lidar-poses --out``) unless
-    they are there: about 75 s, once."""
+    they are there, registered with today's settings: about 75 s, once."""
+    from dataclasses import asdict
+
     from deepv2cd.data.kitti_lidar_poses import find_drives, lidar_pose_file, write_lidar_poses
+    from deepv2cd.data.lidar_odometry import RegistrationConfig
 
     for drive in find_drives(drive_root):
         out = Path(poses_root) / drive.parent.name / drive.name
-        if not lidar_pose_file(out).is_file():
+        pose_file = lidar_pose_file(out)
+        report = pose_file.with_suffix(".json")
+        if not pose_file.is_file():
             print(f"{out}: no lidar poses yet, registering the drive's scans", file=sys.stderr)
-            write_lidar_poses(drive, out_dir=out, verbose=False)
+        elif not report.is_file() or json.loads(report.read_text()).get("config") != asdict(RegistrationConfig()):
+            # older poses (the chain of consecutive registrations alone) would be a weaker reference
+            print(f"{out}: lidar poses of other registration settings, registering the drive's scans again",
+                  file=sys.stderr)
+        else:
+            continue
+        write_lidar_poses(drive, out_dir=out, verbose=False)

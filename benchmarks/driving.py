@@ -84,7 +84,8 @@ def markdown(rows: dict) -> str:
              "Real: the KITTI raw drive `real_kitti_traffic`, validation frames 60-77, raw velodyne, Garg crop, "
              "median scaling, (0.001, 80) m; poses against the lidar poses (`deepv2cd lidar-poses`; the car "
              "stands still in these frames, 1-4 mm a frame, so their translation direction is noise: "
-             "`benchmarks/traffic_poses.py` scores the moving frames). "
+             "`benchmarks/traffic_poses.py` scores the moving frames; rows measured before the lidar poses' pose "
+             "graph were scored against the chain of consecutive registrations). "
              "Demo: KITTI clips of DeepV2D's demo folder, warp error with the predicted depth and poses / with "
              "identity poses (< 1 is better), |t_z| / |t| of the neighbours; the clips are read as `deepv2cd "
              "predict` reads them (the size in brackets; rows without one were read at the model's size).", "",

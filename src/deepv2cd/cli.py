@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"deepv2cd {args.command}: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, ImportError) as exc:  # ImportError: an optional package, named with its pip line
         print(f"deepv2cd {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

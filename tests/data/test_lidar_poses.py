@@ -3,6 +3,7 @@ the consistency figures against evo, the KITTI raw drive without OXTS, and the r
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import shutil
 
@@ -28,6 +29,8 @@ from deepv2cd.data.lidar_odometry import (
 from deepv2cd.io.poses import rigid_inverse, save_poses_kitti
 
 pytest.importorskip("small_gicp", reason="lidar registration needs small-gicp (pip install 'deepv2cd[lidar]')")
+needs_gtsam = pytest.mark.skipif(importlib.util.find_spec("gtsam") is None,
+                                 reason="the pose graph of the longer hops needs gtsam (pip install 'deepv2cd[lidar]')")
 
 
 def _se3(yaw_deg: float = 0.0, t=(0.0, 0.0, 0.0), pitch_deg: float = 0.0) -> np.ndarray:
@@ -104,7 +107,8 @@ def test_trimming_keeps_a_large_moving_vehicle_from_pulling_the_motion():
     assert trimmed_err < 0.5 * plain_err, (trimmed_err, plain_err)
 
 
-def test_the_odometry_chain_follows_a_curving_drive():
+@pytest.mark.parametrize("hops", [1, pytest.param(3, marks=needs_gtsam)])
+def test_the_odometry_follows_a_curving_drive(hops):
     rng = np.random.default_rng(2)
     world = street(rng, n=15000)
     step = _se3(yaw_deg=1.0, t=(1.0, 0.0, 0.0))
@@ -112,14 +116,17 @@ def test_the_odometry_chain_follows_a_curving_drive():
     for _ in range(4):
         truth.append(truth[-1] @ step)
     scans = [in_frame(world, T) + rng.normal(0, 0.01, world.shape) for T in truth]
-    chain, inliers = lidar_odometry(scans)
-    assert chain.shape == (5, 4, 4) and inliers.shape == (4,)
-    for est, T in zip(chain, truth):
+    poses, inliers = lidar_odometry(scans, RegistrationConfig(hops=hops))
+    assert poses.shape == (5, 4, 4) and inliers.shape == (4,)
+    for est, T in zip(poses, truth):
         t_err, r_err = motion_error(est, T)
         assert t_err < 0.05 and r_err < 0.1
 
 
-def test_scans_prepared_once_register_as_the_raw_points_do_and_every_pair_reports_progress():
+@needs_gtsam
+def test_each_scan_is_prepared_once_a_pass_and_every_pair_reports_progress(monkeypatch):
+    import deepv2cd.data.lidar_odometry as odometry
+
     rng = np.random.default_rng(5)
     world = street(rng, n=8000)
     truth = [_se3(yaw_deg=0.5 * k, t=(0.6 * k, 0.0, 0.0)) for k in range(6)]
@@ -128,13 +135,48 @@ def test_scans_prepared_once_register_as_the_raw_points_do_and_every_pair_report
     prepared = register_pair(prepare_scan(scans[0]), prepare_scan(scans[2]))
     np.testing.assert_array_equal(raw[0], prepared[0])
     assert raw[1] == prepared[1]
-    calls = []
-    lidar_odometry(scans, RegistrationConfig(hops=3), progress=lambda done, total: calls.append((done, total)))
+    prepares, calls = [], []
+
+    def counted(points, config=None):
+        prepares.append(len(points))
+        return prepare_scan(points, config)
+
+    monkeypatch.setattr(odometry, "prepare_scan", counted)
+    poses, _ = lidar_odometry(scans, RegistrationConfig(hops=3), progress=lambda *pair: calls.append(pair))
+    assert len(prepares) == 2 * len(scans)  # once for the chain, once for the longer hops
     # 5 consecutive pairs, then 0-2, 0-3, 1-3, 1-4, 2-4, 2-5, 3-5
     assert registrations(6, 3) == 12 and registrations(6, 1) == 5
     assert calls == [(k, 12) for k in range(1, 13)]
+    for est, T in zip(poses, truth):
+        t_err, r_err = motion_error(est, T)
+        assert t_err < 0.03 and r_err < 0.1
     with pytest.raises(ValueError, match="too few points between 3.0 and 80.0 m"):
         prepare_scan(scans[0][:50])
+    with pytest.raises(ValueError, match="scan frame 9: a scan has too few points"):
+        lidar_odometry([scans[0], scans[1][:50]], names=["frame 8", "frame 9"])
+
+
+def test_without_gtsam_the_longer_hops_fail_before_any_registration(monkeypatch, drive_without_oxts, capsys):
+    import deepv2cd.data.lidar_odometry as odometry
+    import deepv2cd.data.pose_graph as pose_graph
+
+    def missing():
+        raise ImportError("the pose graph needs gtsam: pip install 'deepv2cd[lidar]'")
+
+    def never(*args, **kwargs):
+        raise AssertionError("registered before finding gtsam missing")
+
+    monkeypatch.setattr(pose_graph, "need_gtsam", missing)
+    monkeypatch.setattr(odometry, "prepare_scan", lambda points, config=None: points)
+    monkeypatch.setattr(odometry, "register_pair", never)
+    _, drive = drive_without_oxts
+    scans = [np.zeros((200, 3))] * 3
+    with pytest.raises(ImportError, match="needs gtsam"):
+        lidar_odometry(scans)
+    with pytest.raises(AssertionError, match="registered before"):
+        lidar_odometry(scans, RegistrationConfig(hops=1))  # the chain alone needs no gtsam
+    assert main(["lidar-poses", "--root", str(drive), "--no-check"]) == 2
+    assert "error: the pose graph needs gtsam: pip install" in capsys.readouterr().err
 
 
 def test_camera_poses_are_the_velodyne_motion_seen_from_the_camera():
@@ -210,6 +252,7 @@ def test_kitti_raw_reads_the_lidar_pose_file_of_a_drive_without_oxts(drive_witho
         KITTIRaw(tree.root, split_file=split, poses="oxts")
 
 
+@needs_gtsam
 def test_lidar_poses_command_writes_the_file_and_refuses_bad_scans(drive_without_oxts, tmp_path, capsys):
     tree, drive = drive_without_oxts
     # replace the fixture's random scans by a street seen while driving 1 m per frame
@@ -246,6 +289,7 @@ def test_lidar_poses_command_writes_the_file_and_refuses_bad_scans(drive_without
     assert "--hops: expected a whole number >= 1" in capsys.readouterr().err
 
 
+@needs_gtsam
 def test_lidar_poses_of_the_real_drive_are_consistent_and_beat_identity(shared_data, tmp_path):
     root = shared_data / "real_kitti_traffic"
     if not root.is_dir():

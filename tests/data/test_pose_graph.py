@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,8 @@ from deepv2cd.data.lidar_odometry import RegistrationConfig
 from deepv2cd.data.pose_graph import fuse_motions
 from deepv2cd.io.poses import rigid_inverse
 
-pytest.importorskip("gtsam", reason="the pose graph needs gtsam (pip install 'deepv2cd[lidar]')")
+needs_gtsam = pytest.mark.skipif(importlib.util.find_spec("gtsam") is None,
+                                 reason="the pose graph needs gtsam (pip install 'deepv2cd[lidar]')")
 
 
 def _pose(yaw_deg: float, t) -> np.ndarray:
@@ -41,6 +44,7 @@ def step_directions_deg(poses: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
 
+@needs_gtsam
 def test_exact_motions_give_the_exact_trajectory_from_a_poor_start():
     truth = creeping_drive(8)
     edges = [(i, j, measured(truth, i, j)) for i in range(8) for j in range(i + 1, min(i + 4, 8))]
@@ -50,6 +54,7 @@ def test_exact_motions_give_the_exact_trajectory_from_a_poor_start():
     np.testing.assert_allclose(fused, truth, atol=1e-7)
 
 
+@needs_gtsam
 def test_longer_steps_average_out_the_millimetres_every_registration_is_off_by():
     """A registration off by the same 3 mm sideways whatever its step turns every 10 cm step of the
     chain by 1.2-1.7 degrees; the same error over 2-8 frames is a smaller share of the step, and the
@@ -68,6 +73,7 @@ def test_longer_steps_average_out_the_millimetres_every_registration_is_off_by()
     assert fused_error < chain_error / 3, (fused_error, chain_error)
 
 
+@needs_gtsam
 def test_a_registration_gone_wrong_does_not_pull_the_trajectory():
     truth = creeping_drive(12)
     edges = [(i, j, measured(truth, i, j)) for i in range(12) for j in range(i + 1, min(i + 5, 12))]
@@ -81,8 +87,10 @@ def test_bad_edges_and_settings_are_one_clear_error():
     truth = creeping_drive(4)
     with pytest.raises(ValueError, match=r"\(2, 9\) does not join"):
         fuse_motions(truth, [(0, 1, np.eye(4)), (2, 9, np.eye(4))])
-    with pytest.raises(ValueError, match="pose 3 is joined to no other"):
+    with pytest.raises(ValueError, match="pose 3 is not joined to pose 0"):
         fuse_motions(truth, [(0, 1, np.eye(4)), (1, 2, np.eye(4))])
+    with pytest.raises(ValueError, match="pose 2 is not joined to pose 0"):  # two pieces: no one solution
+        fuse_motions(truth, [(0, 1, np.eye(4)), (2, 3, np.eye(4))])
     with pytest.raises(ValueError, match="expected \\[N, 4, 4\\]"):
         fuse_motions(np.eye(4), [])
     with pytest.raises(ValueError, match="hops: expected a whole number >= 1"):

@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-range", type=float, default=None, help="ignore points nearer than this (default 3 m)")
     parser.add_argument("--hops", type=int, default=None,
                         help="register each scan to the next N scans and fuse them in a pose graph "
-                             "(default 8; 1: consecutive scans only, about 8x faster)")
+                             "(default 8; 1: consecutive scans only, 8x fewer registrations)")
 
 
 def run(args) -> int:

@@ -111,28 +111,29 @@ def five_point_check(drive_dir: Path, poses: np.ndarray, calib, hops: tuple[int,
 
     image_dir = drive_dir / f"image_0{calib.camera}" / "data"
     paths = [image_dir / f"{k:010d}.png" for k in range(len(poses))]
-    features: dict[int, object] = {}
-
-    def feature(k: int):
-        if k not in features:
-            features[k] = sift_features(read_rgb(paths[k]))
-        return features[k]
-
-    report = {}
-    for h in hops:
-        rot, direction = [], []
-        for k in range(len(poses) - h):
-            motion = poses[k + h] @ np.linalg.inv(poses[k])
-            moved = np.linalg.norm(motion[:3, 3]) >= MIN_CHECK_STEP_M * h
-            if not (moved and paths[k].is_file() and paths[k + h].is_file()):
+    features: dict[int, object] = {}  # the frames of the pairs at hand: a long drive's would fill the memory
+    errors: dict[int, list[tuple[float, float]]] = {h: [] for h in hops}
+    for k in range(len(poses)):
+        for old in [i for i in features if i < k]:
+            del features[old]
+        for h in hops:
+            if k + h >= len(poses) or not (paths[k].is_file() and paths[k + h].is_file()):
                 continue
-            ref = five_point_pose(feature(k), feature(k + h), calib.intrinsics)
+            motion = poses[k + h] @ np.linalg.inv(poses[k])
+            if np.linalg.norm(motion[:3, 3]) < MIN_CHECK_STEP_M * h:
+                continue
+            for i in (k, k + h):
+                if i not in features:
+                    features[i] = sift_features(read_rgb(paths[i]))
+            ref = five_point_pose(features[k], features[k + h], calib.intrinsics)
             if ref.reliable:
-                rot.append(rotation_deg(motion, ref.pose))
-                direction.append(direction_deg(ref.pose, motion))
-        report[f"{h}_frames"] = {"pairs": len(rot)} | ({} if not rot else {
-            "rotation_deg": {"mean": float(np.mean(rot)), "median": float(np.median(rot))},
-            "direction_deg": {"mean": float(np.mean(direction)), "median": float(np.median(direction))}})
+                errors[h].append((rotation_deg(motion, ref.pose), direction_deg(ref.pose, motion)))
+    report = {}
+    for h, rows in errors.items():
+        rot, direction = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+        report[f"{h}_frames"] = {"pairs": len(rows)} | ({} if not rows else {
+            "rotation_deg": {"mean": float(rot.mean()), "median": float(np.median(rot))},
+            "direction_deg": {"mean": float(direction.mean()), "median": float(np.median(direction))}})
     return report
 
 
@@ -159,11 +160,13 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
     calib = load_kitti_calibration(drive_dir.parent, camera, imu=False)
     start = time.perf_counter()
     frames, scans = read_drive_scans(drive_dir)
+    names = [f"{drive_dir.name} frame {f}" for f in frames]
     passes = 2 if backward else 1
-    bar = tqdm(total=passes * registrations(len(scans), config.hops), desc=f"register {drive_dir.name}",
-               unit="pair", disable=not verbose, file=sys.stderr, leave=False)
-    progress = _advance(bar)
-    T_w_velo, inliers = lidar_odometry(scans, config, progress)
+    with tqdm(total=passes * registrations(len(scans), config.hops), desc=f"register {drive_dir.name}",
+              unit="pair", disable=not verbose, file=sys.stderr, leave=False) as bar:
+        progress = _advance(bar)
+        T_w_velo, inliers = lidar_odometry(scans, config, progress, names)
+        T_back = lidar_odometry(scans[::-1], config, progress, names[::-1])[0] if backward else None
     poses = camera_poses_from_lidar(T_w_velo, calib.T_cam_velo)
     report: dict = {
         "drive": drive_dir.name,
@@ -175,13 +178,11 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
         "config": dataclasses.asdict(config),
         "inlier_fraction": {"mean": float(inliers.mean()), "min": float(inliers.min())},
     }
-    if backward:
-        T_back, _ = lidar_odometry(scans[::-1], config, progress)
+    if T_back is not None:
         # re-index the reversed chain so that frame 0 is the world again
         T_back = T_back[::-1]
         T_back = np.linalg.inv(T_back[0]) @ T_back
         report["forward_backward"] = consistency_report(poses, camera_poses_from_lidar(T_back, calib.T_cam_velo))
-    bar.close()
     if check_images:
         rows = warp_check(drive_dir, poses, scans, calib)
         ratios = np.array([r["ratio"] for r in rows])

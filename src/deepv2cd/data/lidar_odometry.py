@@ -85,8 +85,9 @@ def _crop(points: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
 @dataclass
 class PreparedScan:
     """A scan as the registration reads it (:func:`prepare_scan`): cropped to the config's ranges,
-    down-sampled, with its covariances and search trees. Preparing each scan once saves a third of
-    the time of a drive, where each scan is registered to several others."""
+    down-sampled, with its covariances and search trees. :func:`lidar_odometry` prepares each scan
+    once for the chain and once for the longer hops, where it is registered to several others: a
+    third of the time of a drive."""
 
     cloud: Any  # small_gicp.PointCloud
     tree: Any  # small_gicp.KdTree
@@ -158,7 +159,7 @@ def registrations(num_scans: int, hops: int) -> int:
 
 
 def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | None = None,
-                   progress=None) -> tuple[np.ndarray, np.ndarray]:
+                   progress=None, names: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Register a drive's scans: ``T_w_velo`` ``[N, 4, 4]`` (velodyne k -> velodyne 0) and the
     consecutive pairs' inlier fractions ``[N-1]``.
 
@@ -172,16 +173,29 @@ def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | Non
         config: :class:`RegistrationConfig`.
         progress: optional callable ``progress(done, total)``, once per pair registered
             (:func:`registrations` of them).
+        names: what to call each scan in an error (default: its index in ``scans``).
+
+    Raises:
+        ValueError: fewer than 2 scans, or a scan with too few points (named).
+        ImportError: ``hops`` > 1 without gtsam installed (before any registration).
     """
     if len(scans) < 2:
         raise ValueError(f"lidar odometry needs at least 2 scans, got {len(scans)}")
     config = config or RegistrationConfig()
+    fuse = config.hops > 1 and len(scans) > 2  # two scans have no pair but the consecutive one
+    if fuse:
+        from .pose_graph import fuse_motions, need_gtsam
+
+        need_gtsam()
     total, done = registrations(len(scans), config.hops), 0
     prepared: dict[int, PreparedScan] = {}
 
-    def scan(k: int) -> PreparedScan:  # the scans of the registrations at hand, each prepared once
+    def scan(k: int) -> PreparedScan:  # the scans of the registrations at hand, prepared once a pass
         if k not in prepared:
-            prepared[k] = prepare_scan(scans[k], config)
+            try:
+                prepared[k] = prepare_scan(scans[k], config)
+            except ValueError as exc:
+                raise ValueError(f"scan {names[k] if names is not None else k}: {exc}") from None
         return prepared[k]
 
     def forget_before(k: int) -> None:
@@ -202,10 +216,8 @@ def lidar_odometry(scans: Sequence[np.ndarray], config: RegistrationConfig | Non
         if progress is not None:
             progress(done, total)
     chain = np.stack(poses)
-    if config.hops == 1:
+    if not fuse:
         return chain, np.asarray(inliers)
-    from .pose_graph import fuse_motions
-
     prepared.clear()
     for k in range(len(scans) - 2):
         forget_before(k)

@@ -30,13 +30,28 @@ MOTION_SIGMA_M = 0.01
 MOTION_SIGMA_DEG = 0.05
 
 
-def _need_gtsam():
+def need_gtsam():
     try:
         import gtsam
     except ImportError:
         raise ImportError("the pose graph needs gtsam: pip install 'deepv2cd[lidar]' "
                           "(or register consecutive scans only: hops=1)") from None
     return gtsam
+
+
+def _joined_to_first(n: int, edges: Sequence[Edge]) -> set[int]:
+    """The poses that a chain of edges joins to pose 0 (a graph in pieces has no one solution)."""
+    neighbours: dict[int, list[int]] = {k: [] for k in range(n)}
+    for i, j, _ in edges:
+        neighbours[int(i)].append(int(j))
+        neighbours[int(j)].append(int(i))
+    seen, todo = {0}, [0]
+    while todo:
+        for other in neighbours[todo.pop()]:
+            if other not in seen:
+                seen.add(other)
+                todo.append(other)
+    return seen
 
 
 def fuse_motions(initial: np.ndarray, edges: Sequence[Edge], sigma_m: float = MOTION_SIGMA_M,
@@ -53,7 +68,7 @@ def fuse_motions(initial: np.ndarray, edges: Sequence[Edge], sigma_m: float = MO
         sigma_m, sigma_deg: the spread of a measured motion's translation and rotation.
 
     Raises:
-        ValueError: an edge outside the poses, or a pose that no edge reaches.
+        ValueError: an edge outside the poses, or a pose that no chain of edges joins to the first.
     """
     initial = np.asarray(initial, dtype=np.float64)
     if initial.ndim != 3 or initial.shape[1:] != (4, 4):
@@ -61,14 +76,13 @@ def fuse_motions(initial: np.ndarray, edges: Sequence[Edge], sigma_m: float = MO
     if sigma_m <= 0 or sigma_deg <= 0:
         raise ValueError(f"sigma_m, sigma_deg: expected positive spreads, got {sigma_m} and {sigma_deg}")
     n = len(initial)
-    reached = {0}
     for i, j, _ in edges:
         if not (0 <= i < n and 0 <= j < n) or i == j:
             raise ValueError(f"edges: ({i}, {j}) does not join two of the {n} poses")
-        reached.update((i, j))
-    if len(reached) < n:
-        raise ValueError(f"edges: pose {min(set(range(n)) - reached)} is joined to no other")
-    gtsam = _need_gtsam()
+    unjoined = sorted(set(range(n)) - _joined_to_first(n, edges))
+    if unjoined:
+        raise ValueError(f"edges: pose {unjoined[0]} is not joined to pose 0 by any chain of edges")
+    gtsam = need_gtsam()
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(initial[0]), gtsam.noiseModel.Constrained.All(6)))
     sigmas = np.array([np.radians(sigma_deg)] * 3 + [sigma_m] * 3)  # GTSAM's Pose3 tangent: rotation first

@@ -56,8 +56,8 @@ class RegistrationConfig:
         trim: points further than ``trim`` x the median nearest-neighbour distance after the first
             alignment are dropped before the second (0 = one alignment, no trimming).
         iterations: GICP iterations per alignment.
-        hops: each scan is also registered to the next ``hops - 1`` scans after the following one,
-            and a pose graph fuses these motions with the chain's (1: the chain alone, no gtsam).
+        hops: each scan is registered to the next ``hops`` scans (the first of them is the chain's),
+            and a pose graph fuses all these motions (1: the chain alone, no gtsam needed).
     """
 
     min_range: float = 3.0
@@ -153,8 +153,8 @@ def register_pair(target: np.ndarray | PreparedScan, source: np.ndarray | Prepar
 
 
 def registrations(num_scans: int, hops: int) -> int:
-    """How many pairs :func:`lidar_odometry` registers: the consecutive ones, then each scan's next
-    ``hops - 1`` after the following one."""
+    """How many pairs :func:`lidar_odometry` registers: each scan with the next ``hops`` scans (fewer at
+    the end of the drive)."""
     return sum(min(hops, num_scans - 1 - k) for k in range(num_scans - 1))
 
 

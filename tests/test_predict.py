@@ -189,6 +189,43 @@ def test_chain_trajectory_recovers_the_true_path():
     assert torch.allclose(chain_trajectory(rel4)[1], expected, atol=1e-9)
 
 
+def _windows_off_by(G: torch.Tensor, windows, E: torch.Tensor) -> list:
+    """Each window's poses, its view of the next keyframe off by ``E`` (step ``E S``) and its view of the
+    previous one off the other way (the step it implies: ``inv(E) S``)."""
+    rel = []
+    for n, w in enumerate(windows):
+        poses = [G[i] @ se3_inverse(G[w.keyframe]) for i in w.indices]
+        if n + 1 < len(windows):
+            i = w.indices.index(windows[n + 1].keyframe)
+            poses[i] = E @ poses[i]
+        if n > 0:
+            i = w.indices.index(windows[n - 1].keyframe)
+            poses[i] = poses[i] @ E  # inv(S) E = inv(inv(E) S)
+        rel.append((w, torch.stack(poses)))
+    return rel
+
+
+def test_chain_trajectory_takes_the_step_halfway_between_the_two_windows_that_measure_it():
+    """Windows w and w+1 both see keyframes k_w and k_{w+1}. Where one window's step is off by a small
+    motion E and the other's by its inverse, the halfway step is the true one (exactly for a shift,
+    to second order for a turn); either window's alone is off by E at every keyframe after it."""
+    G = trajectory(9)
+    windows = plan_windows(9, frames=5, stride=2)
+    keyframes = [w.keyframe for w in windows]
+    expected = (G @ torch.linalg.inv(G[0]))[keyframes]
+    shift = se3_exp(torch.tensor([0.03, -0.02, 0.05, 0.0, 0.0, 0.0], dtype=torch.float64))
+    _, poses = chain_trajectory(_windows_off_by(G, windows, shift))
+    assert torch.allclose(poses[keyframes], expected, atol=1e-9)
+    turn = se3_exp(torch.tensor([0.0, 0.0, 0.0, 0.004, -0.006, 0.003], dtype=torch.float64))
+    _, poses = chain_trajectory(_windows_off_by(G, windows, turn))
+    one_window = [torch.eye(4, dtype=torch.float64)]  # the forward steps alone, each E off
+    for a, b in zip(keyframes, keyframes[1:]):
+        one_window.append(turn @ G[b] @ se3_inverse(G[a]) @ one_window[-1])
+    one_window = torch.stack(one_window)
+    error = (poses[keyframes][:, :3, 3] - expected[:, :3, 3]).norm(dim=1).max()
+    assert error < 0.02 * (one_window[:, :3, 3] - expected[:, :3, 3]).norm(dim=1).max(), error
+
+
 def test_run_windows_batches_alike_windows_and_matches_single_calls():
     G = trajectory(9)
     frames = torch.rand(9, 3, 8, 12) * 255

@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 from kornia.geometry.liegroup import Se3
@@ -10,6 +11,7 @@ from deepv2cd.geometry import (
     se3_exp,
     se3_inverse,
     se3_log,
+    se3_midpoint,
     skew,
     so3_exp,
 )
@@ -111,3 +113,19 @@ def test_bad_shapes():
         se3_exp(torch.zeros(3, 5))
     with pytest.raises(ValueError, match="T: expected shape"):
         se3_log(torch.zeros(3, 3))
+
+
+def test_midpoint_is_scipy_slerp_halfway_and_the_mean_translation():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    gen = torch.Generator().manual_seed(3)
+    A, B = se3_exp(_random_xi(8, 1.0, gen=gen)), se3_exp(_random_xi(8, 1.0, gen=gen))
+    mid = se3_midpoint(A, B)
+    for a, b, m in zip(A.numpy(), B.numpy(), mid.numpy()):
+        half = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]])))(0.5).as_matrix()
+        np.testing.assert_allclose(m[:3, :3], half, atol=1e-10)
+        np.testing.assert_allclose(m[:3, 3], (a[:3, 3] + b[:3, 3]) / 2, atol=1e-12)
+    np.testing.assert_allclose(se3_midpoint(B, A).numpy(), mid.numpy(), atol=1e-10)  # either order
+    np.testing.assert_allclose(se3_midpoint(A, A).numpy(), A.numpy(), atol=1e-12)
+    with pytest.raises(ValueError, match="B"):
+        se3_midpoint(A, B[..., :3, :])

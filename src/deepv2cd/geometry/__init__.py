@@ -30,6 +30,7 @@ from .se3 import (
     se3_exp,
     se3_inverse,
     se3_log,
+    se3_midpoint,
     skew,
     so3_exp,
     so3_log,
@@ -43,7 +44,7 @@ __all__ = [
     "project", "reproject", "resize_intrinsics", "rotation_homography", "scale_intrinsics", "transform_points",
     "translation_parallax",
     "relative_pose", "rotation_angle", "se3_adjoint", "se3_compose", "se3_exp", "se3_inverse", "se3_log",
-    "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",
+    "se3_midpoint", "skew", "so3_exp", "so3_log", "frame_graph", "gauss_newton_step", "pose_update", "rotate_view",
     "projection_jacobian", "sample", "warp", "PhotometricRefinement", "refine_poses_photometric",
     "uncertainty_weights",
 ]

@@ -219,6 +219,30 @@ def se3_compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
 
 
 @geometry_precision
+def se3_midpoint(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """The rigid transform halfway between two estimates of one motion: the rotation halfway along
+    the geodesic from ``A``'s to ``B``'s, ``R_A exp(log(R_A^T R_B) / 2)``, and the mean translation.
+
+    Args:
+        A, B: ``[..., 4, 4]``, with broadcasting.
+
+    Returns:
+        ``[..., 4, 4]``.
+
+    Example:
+        >>> turn = se3_exp(torch.tensor([0.0, 0.0, 2.0, 0.0, 0.0, 0.4], dtype=torch.float64))
+        >>> mid = se3_midpoint(torch.eye(4, dtype=torch.float64), turn)
+        >>> round(float(so3_log(mid[:3, :3])[2]), 6), round(float(mid[2, 3]), 6)   # half the angle, half the move
+        (0.2, 1.0)
+    """
+    check_shape("A", A, ["...", 4, 4])
+    check_shape("B", B, ["...", 4, 4])
+    RA, RB = A[..., :3, :3], B[..., :3, :3]
+    half = so3_exp(0.5 * so3_log(RA.transpose(-1, -2) @ RB))
+    return _assemble(RA @ half, 0.5 * (A[..., :3, 3] + B[..., :3, 3]))
+
+
+@geometry_precision
 def relative_pose(g_i: torch.Tensor, g_j: torch.Tensor) -> torch.Tensor:
     """The motion from view i to view j, ``g_ij = g_j @ inv(g_i)`` (DESIGN.md section 2).
 

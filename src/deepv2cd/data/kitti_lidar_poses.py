@@ -137,11 +137,6 @@ def five_point_check(drive_dir: Path, poses: np.ndarray, calib, hops: tuple[int,
     return report
 
 
-def _advance(bar):
-    """A ``progress(done, total)`` callback that moves ``bar`` by one registration a call."""
-    return lambda done, total: bar.update(1)
-
-
 def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: str | os.PathLike | None = None,
                       config: RegistrationConfig | None = None, backward: bool = True,
                       check_images: bool = True, verbose: bool = True) -> dict:
@@ -164,7 +159,9 @@ def write_lidar_poses(drive_dir: str | os.PathLike, camera: int = 2, out_dir: st
     passes = 2 if backward else 1
     with tqdm(total=passes * registrations(len(scans), config.hops), desc=f"register {drive_dir.name}",
               unit="pair", disable=not verbose, file=sys.stderr, leave=False) as bar:
-        progress = _advance(bar)
+        def progress(done: int, total: int) -> None:  # one call per pair registered, in both passes
+            bar.update(1)
+
         T_w_velo, inliers = lidar_odometry(scans, config, progress, names)
         T_back = lidar_odometry(scans[::-1], config, progress, names[::-1])[0] if backward else None
     poses = camera_poses_from_lidar(T_w_velo, calib.T_cam_velo)

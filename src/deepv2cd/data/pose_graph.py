@@ -41,17 +41,12 @@ def need_gtsam():
 
 def _joined_to_first(n: int, edges: Sequence[Edge]) -> set[int]:
     """The poses that a chain of edges joins to pose 0 (a graph in pieces has no one solution)."""
-    neighbours: dict[int, list[int]] = {k: [] for k in range(n)}
-    for i, j, _ in edges:
-        neighbours[int(i)].append(int(j))
-        neighbours[int(j)].append(int(i))
-    seen, todo = {0}, [0]
-    while todo:
-        for other in neighbours[todo.pop()]:
-            if other not in seen:
-                seen.add(other)
-                todo.append(other)
-    return seen
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows, cols = [int(e[0]) for e in edges], [int(e[1]) for e in edges]
+    _, labels = connected_components(coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False)
+    return set(np.flatnonzero(labels == labels[0]).tolist())
 
 
 def fuse_motions(initial: np.ndarray, edges: Sequence[Edge], sigma_m: float = MOTION_SIGMA_M,
